@@ -63,6 +63,25 @@ class CommandBox:
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 
 
+def braking_speed(distance: np.ndarray, a_max: np.ndarray, dt: float) -> np.ndarray:
+    """Largest speed [rad/s] from which a joint stepping every ``dt`` stops within ``distance``.
+
+    Moving at v for this tick and then slowing by q = a_max * dt per tick covers
+    f(v) = dt * sum_{k=0..m} (v - k q) with m = floor(v / q); f is piecewise linear,
+    so on the piece m the answer is v = d / (dt (m + 1)) + q m / 2. Exact in discrete
+    time: the next tick's bound is then exactly v - q, inside the acceleration window.
+    """
+    q = a_max * dt
+    v_cont = a_max * (np.sqrt(dt * dt / 4.0 + 2.0 * distance / a_max) - dt / 2.0)
+    best = np.zeros_like(v_cont)
+    for offset in (-1, 0, 1):
+        m = np.maximum(np.floor(v_cont / q) + offset, 0.0)
+        v = distance / (dt * (m + 1.0)) + q * m / 2.0
+        on_piece = (v >= m * q - 1e-12) & (v <= (m + 1.0) * q + 1e-12)
+        best = np.where(on_piece, np.maximum(best, v), best)
+    return best
+
+
 def command_box(
     limits: JointLimits,
     q_cmd: np.ndarray,
@@ -77,7 +96,8 @@ def command_box(
         q_cmd: Last commanded position [rad], shape (n,).
         v_cmd: Velocity of the last command, (q_cmd - q_cmd_before) / dt [rad/s], shape (n,).
         dt: Control period [s].
-        use_acceleration: Apply the acceleration window (off for a fresh start or a stop).
+        use_acceleration: Apply the acceleration window (the filter always does; planners
+            that only need the limit and speed rules may switch it off).
 
     Returns:
         The box; it is never empty and always lies inside the joint limits and the
@@ -89,8 +109,8 @@ def command_box(
     # Velocities allowed by the limits, the speed window and the braking distance.
     v_lo = np.maximum((limits.q_min - q_cmd) / dt, -limits.v_max)
     v_hi = np.minimum((limits.q_max - q_cmd) / dt, limits.v_max)
-    brake_hi = np.sqrt(2.0 * limits.a_max * np.maximum(limits.q_max - q_cmd, 0.0))
-    brake_lo = -np.sqrt(2.0 * limits.a_max * np.maximum(q_cmd - limits.q_min, 0.0))
+    brake_hi = braking_speed(np.maximum(limits.q_max - q_cmd, 0.0), limits.a_max, dt)
+    brake_lo = -braking_speed(np.maximum(q_cmd - limits.q_min, 0.0), limits.a_max, dt)
     v_lo = np.minimum(np.maximum(v_lo, brake_lo), 0.0)
     v_hi = np.maximum(np.minimum(v_hi, brake_hi), 0.0)
     if use_acceleration:
@@ -156,21 +176,19 @@ class CommandFilter:
     lag_bound: np.ndarray | None = None
     q_cmd: np.ndarray = field(default=None)  # type: ignore[assignment]
     v_cmd: np.ndarray = field(default=None)  # type: ignore[assignment]
-    _fresh: bool = True
 
     def reset(self, q: np.ndarray) -> None:
-        """Start from a measured pose (at connect, after a stop): no velocity, no accel window."""
+        """Start from a measured pose (at connect, after a stop), at rest."""
         q = np.asarray(q, dtype=float)
         self._check(q, "reset pose")
         self.q_cmd = np.clip(q, self.limits.q_min, self.limits.q_max)
         self.v_cmd = np.zeros_like(self.q_cmd)
-        self._fresh = True
 
     def box(self) -> CommandBox:
         """The box the next command must lie in (the IK's bounds)."""
         if self.q_cmd is None:
             raise SafetyError("the command filter has no start pose: call reset() first")
-        return command_box(self.limits, self.q_cmd, self.v_cmd, self.dt, not self._fresh)
+        return command_box(self.limits, self.q_cmd, self.v_cmd, self.dt)
 
     def apply(self, q_target: np.ndarray, q_measured: np.ndarray | None = None) -> ClampResult:
         """Make ``q_target`` safe, remember it as the last command and return it.
@@ -188,20 +206,17 @@ class CommandFilter:
                 reasons.append(f"lag guard: joints {trailing} trail the command")
                 held = self.q_cmd.copy()
                 self.v_cmd = np.zeros_like(held)
-                self._fresh = True
                 return ClampResult(held, np.abs(held - q_target) > 1e-12, True, tuple(reasons))
         q, clipped = clamp_to_box(q_target, self.box())
         if clipped.any():
             reasons.append(f"clipped joints {np.flatnonzero(clipped).tolist()} to the tick box")
         self.v_cmd = (q - self.q_cmd) / self.dt
         self.q_cmd = q
-        self._fresh = False
         return ClampResult(q.copy(), clipped, False, tuple(reasons))
 
     def hold(self) -> np.ndarray:
         """The last command, with velocity set to zero (used by safe stops)."""
         self.v_cmd = np.zeros_like(self.q_cmd)
-        self._fresh = True
         return self.q_cmd.copy()
 
     def _check(self, q: np.ndarray, what: str) -> None:

@@ -1,0 +1,26 @@
+"""Backends that the HAL contract suite runs against.
+
+Each entry maps a name to a factory ``(rig) -> (backend, settle_ticks)``: an
+unconnected backend on the reference rig and how many control ticks it needs to
+reach a small commanded move (0 for the exact kinematic backend). Each backend's
+own package adds its factory here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from robodress.hal.base import Backend
+from robodress.hal.kinematic import KinematicBackend
+from robodress.model import RigModel
+
+BackendFactory = Callable[[RigModel], tuple[Backend, int]]
+
+
+def _kinematic(rig: RigModel) -> tuple[Backend, int]:
+    return KinematicBackend(rig), 1
+
+
+BACKEND_FACTORIES: dict[str, BackendFactory] = {
+    "kinematic": _kinematic,
+}
