@@ -241,8 +241,8 @@ def load_rig(path: str | Path | None = None) -> RigModel:
     try:
         mj_model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as exc:  # MuJoCo reports XML and compile errors as ValueError
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "compile error"
-        raise ModelError(path, None, f"MuJoCo cannot compile it: {first}") from None
+        detail = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+        raise ModelError(path, None, f"MuJoCo cannot compile it: {detail or 'compile error'}") from None
     return rig_from_mjmodel(mj_model, path)
 
 
