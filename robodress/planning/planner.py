@@ -1,0 +1,173 @@
+"""Plan a collision-free, shortened and smoothed joint path for a subset of the rig's joints.
+
+:func:`plan_path` is what the traversal and tracking actions call: it builds a
+:class:`~robodress.planning.collision.SphereChecker` for the active joints
+(others held at ``q_start``), runs RRT-Connect, then shortcutting and corner
+cutting, all with the same certified edge checks. The result is a
+:class:`JointPath` of full joint vectors whose first row is ``q_start``
+exactly; :func:`robodress.planning.timing.time_parameterize` turns it into a
+trajectory at the control rate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robodress.errors import PlanningError
+from robodress.model.rig import RigModel
+from robodress.planning.collision import ObstacleSpheres, SphereChecker
+from robodress.planning.motion import DEFAULT_RESOLUTION, MotionChecker
+from robodress.planning.rrt_connect import PlanStatus, rrt_connect
+from robodress.planning.smoothing import cut_corners, path_length, reduce_vertices, shortcut
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Tuning of :func:`plan_path` (defaults fit the reference rig).
+
+    Attributes:
+        step: Largest joint step between RRT nodes [rad].
+        max_iterations: RRT iteration budget.
+        max_nodes: RRT node budget.
+        shortcut_rounds: Rounds of random shortcuts.
+        shortcut_batch: Shortcut candidates per round.
+        corner_rounds: Rounds of corner cutting.
+        margin: Required clearance between spheres [m].
+        resolution: Edge-check resolution near contact [rad] (see :mod:`.motion`).
+    """
+
+    step: float = 0.4
+    max_iterations: int = 4000
+    max_nodes: int = 40000
+    shortcut_rounds: int = 12
+    shortcut_batch: int = 16
+    corner_rounds: int = 4
+    margin: float = 0.0
+    resolution: float = DEFAULT_RESOLUTION
+
+
+@dataclass(frozen=True)
+class JointPath:
+    """A collision-free polyline in joint space.
+
+    Attributes:
+        q: Waypoints as full joint vectors [rad], shape (n, nq); row 0 is the start exactly,
+            the last row the goal exactly; joints not in ``joints`` are constant.
+        joints: Indices of the joints that move, shape (d,).
+        nodes: RRT nodes grown (0 when the straight line was free).
+        raw_length: L2 length of the RRT path before shortening [rad].
+    """
+
+    q: np.ndarray
+    joints: np.ndarray
+    nodes: int = 0
+    raw_length: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    @property
+    def length(self) -> float:
+        """L2 length over the moving joints [rad]."""
+        return path_length(self.q[:, self.joints])
+
+
+def make_checker(
+    rig: RigModel,
+    q_hold: np.ndarray,
+    joints: np.ndarray | None = None,
+    obstacles: ObstacleSpheres | None = None,
+    settings: PlannerSettings | None = None,
+) -> tuple[SphereChecker, MotionChecker]:
+    """The state and edge checkers :func:`plan_path` uses (for re-checks and baselines)."""
+    settings = settings or PlannerSettings()
+    joints = rig.arm_joint_indices if joints is None else np.asarray(joints, dtype=int)
+    checker = SphereChecker(rig, joints, q_hold, obstacles, margin=settings.margin)
+    return checker, MotionChecker(checker, settings.resolution)
+
+
+def plan_path(
+    rig: RigModel,
+    q_start: np.ndarray,
+    q_goal: np.ndarray,
+    joints: np.ndarray | None = None,
+    obstacles: ObstacleSpheres | None = None,
+    rng: np.random.Generator | None = None,
+    settings: PlannerSettings | None = None,
+    time_budget: float | None = None,
+    clock: Callable[[], float] | None = None,
+) -> JointPath:
+    """Collision-free, shortened and smoothed path from ``q_start`` to ``q_goal``.
+
+    Args:
+        rig: The rig.
+        q_start: Start, full joint vector [rad], shape (nq,). Joints outside ``joints`` are
+            held at these values.
+        q_goal: Goal, shape (nq,); must equal ``q_start`` outside ``joints``.
+        joints: Indices of the joints to move (default: all arm joints).
+        obstacles: Static obstacle spheres (e.g. a mannequin arm); the torso is in the rig.
+        rng: Random generator (required: results are reproducible for a seed).
+        settings: Planner tuning.
+        time_budget: Optional wall-clock budget for the RRT [s]; needs ``clock``.
+        clock: Time source for ``time_budget`` (e.g. ``time.perf_counter``).
+
+    Raises:
+        PlanningError: status ``start_in_collision``, ``goal_in_collision``, ``timeout`` or
+            ``invalid_input``, with the node count. Never returns a path through a collision.
+    """
+    if rng is None:
+        raise PlanningError(PlanStatus.INVALID_INPUT.value, "pass a numpy.random.Generator")
+    settings = settings or PlannerSettings()
+    q_start = np.asarray(q_start, dtype=float)
+    q_goal = np.asarray(q_goal, dtype=float)
+    if q_start.shape != (rig.nq,) or q_goal.shape != (rig.nq,):
+        raise PlanningError(PlanStatus.INVALID_INPUT.value, f"q_start, q_goal must be ({rig.nq},)")
+    if not (np.all(np.isfinite(q_start)) and np.all(np.isfinite(q_goal))):
+        raise PlanningError(PlanStatus.INVALID_INPUT.value, "q_start and q_goal must be finite")
+    joints = rig.arm_joint_indices if joints is None else np.asarray(joints, dtype=int)
+    held = np.setdiff1d(np.arange(rig.nq), joints)
+    if np.any(np.abs(q_goal[held] - q_start[held]) > 1e-12):
+        raise PlanningError(
+            PlanStatus.INVALID_INPUT.value, f"the goal moves joints {held.tolist()} not planned for"
+        )
+    checker, motion = make_checker(rig, q_start, joints, obstacles, settings)
+    a, b = q_start[joints], q_goal[joints]
+    for q, status, what in (
+        (a, PlanStatus.START_INVALID, "start"),
+        (b, PlanStatus.GOAL_INVALID, "goal"),
+    ):
+        if not checker.in_limits(q[None])[0]:
+            raise PlanningError(status.value, f"the {what} is outside the joint limits")
+    result = rrt_connect(
+        a,
+        b,
+        sample=lambda g: g.uniform(checker.lower, checker.upper),
+        is_valid=motion.is_valid,
+        valid_prefix=motion.valid_prefix,
+        rng=rng,
+        step=settings.step,
+        max_iterations=settings.max_iterations,
+        max_nodes=settings.max_nodes,
+        time_budget=time_budget,
+        clock=clock,
+    )
+    sub = smooth_path(result.path, motion, rng, settings)
+    sub[0], sub[-1] = a, b
+    return JointPath(checker.full(sub), joints, result.nodes, path_length(result.path))
+
+
+def smooth_path(
+    path: np.ndarray,
+    motion: MotionChecker,
+    rng: np.random.Generator,
+    settings: PlannerSettings | None = None,
+) -> np.ndarray:
+    """Shortcut and corner-cut a free path (shape (n, d)) with certified edges."""
+    settings = settings or PlannerSettings()
+    if len(path) > 2:
+        path = reduce_vertices(path, motion.segments_valid)
+        path = shortcut(
+            path, motion.segments_valid, rng, settings.shortcut_rounds, settings.shortcut_batch
+        )
+    return cut_corners(path, motion.segments_valid, settings.corner_rounds)
