@@ -1,0 +1,168 @@
+"""Time a joint path within each joint's speed and acceleration limits, at the control rate.
+
+The path is a polyline (the smoothed planner output). Along each segment the
+path speed follows a trapezoid bounded by the tightest joint's speed and
+acceleration; at each vertex the speed is capped so the jump in joint velocity
+stays within one tick of acceleration (``a_max * dt``), which is what the
+per-tick command box of :mod:`robodress.safety` allows. The profile is sampled
+every ``dt``; the result is then replayed through the exact
+:func:`robodress.safety.command_box` rule, and slowed down uniformly until no
+sample would be clipped (so the safety filter never changes it). Samples lie on
+the path; the first is the start and the last the goal, exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robodress.errors import PlanningError
+from robodress.safety import JointLimits, command_box
+
+_MARGIN = 0.97  # fraction of the speed and acceleration limits the profile aims for
+_SLOWDOWN = 1.15  # time stretch per failed replay
+_MAX_TRIES = 40
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Joint positions sampled at the control period.
+
+    Attributes:
+        t: Sample times [s], shape (N,), t[k] = k * dt.
+        q: Joint vectors [rad], shape (N, nq); q[0] is the path's start, q[-1] its goal.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+
+    @property
+    def dt(self) -> float:
+        """Sample period [s]."""
+        return float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0
+
+    @property
+    def duration(self) -> float:
+        """Time of the last sample [s]."""
+        return float(self.t[-1])
+
+
+def _vertex_speeds(
+    u: np.ndarray,
+    lengths: np.ndarray,
+    vs: np.ndarray,
+    acc: np.ndarray,
+    limits: JointLimits,
+    dt: float,
+) -> np.ndarray:
+    """Largest path speed at each vertex (0 at both ends) [rad/s], shape (n,)."""
+    n = len(lengths) + 1
+    v = np.zeros(n)
+    if n > 2:
+        jump = np.abs(u[1:] - u[:-1])  # (n - 2, nq)
+        with np.errstate(divide="ignore"):
+            corner = np.where(jump > 0, _MARGIN * limits.a_max * dt / jump, np.inf).min(axis=1)
+        v[1:-1] = np.minimum(corner, np.minimum(vs[:-1], vs[1:]))
+    for k in range(n - 1):
+        v[k + 1] = min(v[k + 1], np.sqrt(v[k] ** 2 + 2.0 * acc[k] * lengths[k]))
+    for k in range(n - 2, -1, -1):
+        v[k] = min(v[k], np.sqrt(v[k + 1] ** 2 + 2.0 * acc[k] * lengths[k]))
+    return v
+
+
+def _segment_profiles(lengths, v, vs, acc):
+    """Trapezoid of each segment: (peak speed, accel time, cruise time, decel time)."""
+    v0, v1 = v[:-1], v[1:]
+    peak = np.minimum(vs, np.sqrt((2.0 * acc * lengths + v0**2 + v1**2) / 2.0))
+    peak = np.maximum(peak, np.maximum(v0, v1))
+    t1 = (peak - v0) / acc
+    t3 = (peak - v1) / acc
+    d1 = (peak**2 - v0**2) / (2.0 * acc)
+    d3 = (peak**2 - v1**2) / (2.0 * acc)
+    t2 = np.maximum(lengths - d1 - d3, 0.0) / peak
+    return peak, t1, t2, t3
+
+
+def _arc_length_at(times, v0, peak, acc, t1, t2, t3, start_t, cum) -> np.ndarray:
+    """Arc length along the path at each time (times shape (N,))."""
+    seg = np.clip(np.searchsorted(start_t, times, side="right") - 1, 0, len(v0) - 1)
+    tau = np.clip(times - start_t[seg], 0.0, t1[seg] + t2[seg] + t3[seg])
+    a, p, s0 = acc[seg], peak[seg], v0[seg]
+    ta, tc = t1[seg], t2[seg]
+    in1 = np.minimum(tau, ta)
+    s = s0 * in1 + 0.5 * a * in1**2
+    in2 = np.clip(tau - ta, 0.0, tc)
+    s += p * in2
+    in3 = np.clip(tau - ta - tc, 0.0, None)
+    s += p * in3 - 0.5 * a * in3**2
+    return np.minimum(cum[seg] + s, cum[seg + 1])
+
+
+def _first_clip(q: np.ndarray, limits: JointLimits, dt: float) -> int:
+    """Index of the first sample the safety filter would clip, or -1 (hold after the end)."""
+    q_cmd = q[0]
+    v_cmd = np.zeros_like(q_cmd)
+    fresh = True
+    for k in list(range(1, len(q))) + [len(q) - 1]:  # the last repeat: holding the goal
+        box = command_box(limits, q_cmd, v_cmd, dt, use_acceleration=not fresh)
+        if np.any(q[k] < box.lower - 1e-12) or np.any(q[k] > box.upper + 1e-12):
+            return k
+        v_cmd = (q[k] - q_cmd) / dt
+        q_cmd = q[k]
+        fresh = False
+    return -1
+
+
+def time_parameterize(path, limits: JointLimits, dt: float) -> Trajectory:
+    """Sample a path at period ``dt`` within the speed and acceleration limits.
+
+    Args:
+        path: A :class:`~robodress.planning.planner.JointPath` or waypoints, shape (n, nq).
+        limits: Joint limits of all nq joints (e.g. ``JointLimits.from_rig(rig)``, or a
+            backend's scaled limits).
+        dt: Control period [s] (``rig.control_dt``).
+
+    Returns:
+        The trajectory; fed tick by tick to a :class:`robodress.safety.CommandFilter` reset at
+        its first sample, no command is clipped, and holding the last sample is safe too.
+
+    Raises:
+        PlanningError: ``invalid_input`` for a bad path or period, ``timing_failed`` if no
+            slowed-down profile passes the replay (not expected for paths inside the limits).
+    """
+    P = np.asarray(getattr(path, "q", path), dtype=float)
+    if P.ndim != 2 or P.shape[1] != len(limits.v_max) or not np.all(np.isfinite(P)) or dt <= 0:
+        raise PlanningError("invalid_input", "path must be finite (n, nq) and dt > 0")
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(P, axis=0), axis=1) > 1e-12])
+    P = P[keep]
+    if len(P) == 1:
+        return Trajectory(np.zeros(1), P.copy())
+    D = np.diff(P, axis=0)
+    lengths = np.linalg.norm(D, axis=1)
+    u = D / lengths[:, None]
+    with np.errstate(divide="ignore"):
+        au = np.abs(u)
+        vs = _MARGIN * np.where(au > 0, limits.v_max / au, np.inf).min(axis=1)
+        acc = _MARGIN * np.where(au > 0, limits.a_max / au, np.inf).min(axis=1)
+    v = _vertex_speeds(u, lengths, vs, acc, limits, dt)
+    peak, t1, t2, t3 = _segment_profiles(lengths, v, vs, acc)
+    seg_t = t1 + t2 + t3
+    start_t = np.concatenate([[0.0], np.cumsum(seg_t)])
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    total = start_t[-1]
+    stretch = 1.0
+    for _ in range(_MAX_TRIES):
+        n_ticks = max(1, int(np.ceil(total * stretch / dt - 1e-9)))
+        scale = total / (n_ticks * dt)  # profile time per trajectory time (<= 1 / stretch)
+        times = np.arange(n_ticks + 1) * dt * scale
+        s = _arc_length_at(times, v[:-1], peak, acc, t1, t2, t3, start_t, cum)
+        s[-1] = cum[-1]
+        seg = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(lengths) - 1)
+        frac = np.clip((s - cum[seg]) / lengths[seg], 0.0, 1.0)
+        q = P[seg] + frac[:, None] * D[seg]
+        q[0], q[-1] = P[0], P[-1]
+        if _first_clip(q, limits, dt) < 0:
+            return Trajectory(np.arange(n_ticks + 1) * dt, q)
+        stretch *= _SLOWDOWN
+    raise PlanningError("timing_failed", "no timing of the path passes the safety filter")
