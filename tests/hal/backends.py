@@ -21,6 +21,15 @@ def _kinematic(rig: RigModel) -> tuple[Backend, int]:
     return KinematicBackend(rig), 1
 
 
+def _sim(rig: RigModel) -> tuple[Backend, int]:
+    from robodress.hal.sim import SceneParams, SimBackend, build_scene
+
+    # A coarse sleeve keeps the suite fast; the twin's own tests cover real resolutions.
+    scene = build_scene(SceneParams(n_vertices=120, settle_time=0.5), rig=rig)
+    return SimBackend(scene), 15
+
+
 BACKEND_FACTORIES: dict[str, BackendFactory] = {
     "kinematic": _kinematic,
+    "sim": _sim,
 }

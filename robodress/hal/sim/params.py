@@ -1,0 +1,120 @@
+"""Parameters of a twin scene: which scene, the garment's resolution and the physics choices.
+
+The physics defaults are the measured working setting (see the twin's README section
+and ``FACTS.md``): edge-equality cloth (no bending), ``implicitfast`` + ``CG``,
+timestep 2 ms, friction 0.5, edge solref 0.01 s, grip arc 120 degrees, about 500
+vertices (a 7 cm hand pushes through the cloth at about 300).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from robodress.errors import ConfigError
+
+SCENE_NAMES: tuple[str, ...] = ("sleeve", "assist")
+MAX_TIMESTEP = 0.004  # [s] the edge-equality cloth tunnels into a 4 cm capsule at 8 ms
+
+
+@dataclass(frozen=True)
+class SceneParams:
+    """What to build.
+
+    Attributes:
+        scene: ``"sleeve"`` or ``"assist"``.
+        n_vertices: Target number of garment vertices (the sleeve generator rounds it).
+        radius: Sleeve radius at the armhole [m].
+        length: Sleeve length [m].
+        mass: Garment mass [kg].
+        friction: Sliding friction between cloth and body (the cloth's value wins).
+        edge_solref: Time constant of the edge equalities [s] (smaller = stiffer).
+        flex_radius: Cloth thickness used for contact [m].
+        grip_arc_deg: Angle of the armhole rim held by the clamp [deg].
+        tilt_deg: Built pose only: how far the sleeve's axis points below horizontal [deg]
+            (the settle lets it hang from there); None = the scene's own (sleeve 45, assist 0).
+        self_collision: Cloth-cloth contact (off by default: it costs and the measured
+            working setting had none).
+        timestep: Physics step [s], at most 4 ms.
+        vertex_damping: Damping of each cloth vertex while running [N s/m].
+        settle_time: Simulated time the hanging garment settles before the start [s].
+        settle_damping: Vertex damping while settling [N s/m].
+        cache: Cache the settled state on disk (in memory it is always cached).
+        q_start: Start pose, shape (nq,); None = the scene's documented pose.
+        mannequin: ``assist`` only: overrides of :class:`~robodress.hal.sim.mannequin.Mannequin`
+            fields (e.g. ``{"shoulder": [0.35, -0.05, 1.04]}``).
+        camera_width: Width of the scene's depth camera image [px].
+        camera_height: Height of the scene's depth camera image [px].
+        camera_fovy_deg: Vertical field of view of the depth camera [deg].
+    """
+
+    scene: str = "sleeve"
+    n_vertices: int = 500
+    radius: float = 0.06
+    length: float = 0.45
+    mass: float = 0.03
+    friction: float = 0.5
+    edge_solref: float = 0.01
+    flex_radius: float = 0.004
+    grip_arc_deg: float = 120.0
+    tilt_deg: float | None = None
+    self_collision: bool = False
+    timestep: float = 0.002
+    vertex_damping: float = 2e-5
+    settle_time: float = 2.0
+    settle_damping: float = 1e-3
+    cache: bool = True
+    q_start: tuple[float, ...] | None = None
+    mannequin: Mapping[str, Any] = field(default_factory=dict)
+    camera_width: int = 160
+    camera_height: int = 120
+    camera_fovy_deg: float = 60.0
+
+    def __post_init__(self) -> None:
+        if self.scene not in SCENE_NAMES:
+            raise ConfigError(None, "scene", f"unknown scene {self.scene!r}", SCENE_NAMES)
+        positive = (
+            "radius",
+            "length",
+            "mass",
+            "friction",
+            "edge_solref",
+            "flex_radius",
+            "timestep",
+            "camera_fovy_deg",
+        )
+        for name in positive:
+            if not float(getattr(self, name)) > 0.0:
+                raise ConfigError(None, name, f"must be > 0, got {getattr(self, name)}")
+        if self.timestep > MAX_TIMESTEP:
+            msg = f"must be <= {MAX_TIMESTEP} s (cloth tunnels), got {self.timestep}"
+            raise ConfigError(None, "timestep", msg)
+        if not 0.0 < self.grip_arc_deg < 360.0:
+            raise ConfigError(None, "grip_arc_deg", f"must be in (0, 360), got {self.grip_arc_deg}")
+        if self.settle_time < 0 or self.vertex_damping < 0 or self.settle_damping < 0:
+            raise ConfigError(None, "settle", "settle_time and dampings must be >= 0")
+        if self.n_vertices < 30:
+            raise ConfigError(None, "n_vertices", f"need at least 30, got {self.n_vertices}")
+        if self.q_start is not None:
+            q = np.asarray(self.q_start, dtype=float).reshape(-1)
+            if not np.all(np.isfinite(q)):
+                raise ConfigError(None, "q_start", "must be finite")
+            object.__setattr__(self, "q_start", tuple(float(x) for x in q))
+        object.__setattr__(self, "mannequin", dict(self.mannequin))
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], path: str | None = None) -> SceneParams:
+        """Parameters from a task file's ``scene`` section (unknown keys are an error)."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(values) - set(names))
+        if unknown:
+            raise ConfigError(path, f"scene.{unknown[0]}", "unknown scene parameter", names)
+        return cls(**dict(values))
+
+    def replace(self, **changes: Any) -> SceneParams:
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
