@@ -29,7 +29,15 @@ def _sim(rig: RigModel) -> tuple[Backend, int]:
     return SimBackend(scene), 15
 
 
+def _dynamixel(rig: RigModel) -> tuple[Backend, int]:
+    from robodress.hal.dynamixel.emulator.rig import shared_emulated_backend
+
+    # The real dynamixel-sdk on an emulated Protocol 2.0 bus (one per test process).
+    return shared_emulated_backend(rig), 5
+
+
 BACKEND_FACTORIES: dict[str, BackendFactory] = {
     "kinematic": _kinematic,
     "sim": _sim,
+    "dynamixel": _dynamixel,
 }

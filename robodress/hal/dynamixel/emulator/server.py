@@ -1,0 +1,371 @@
+"""The emulated bus behind a pseudo-terminal, in a thread or in its own process.
+
+The unmodified dynamixel-sdk opens :attr:`Emulator.port` (``/dev/pts/N``) as
+its serial port. The host's line speed is the one it set with termios on that
+pty (read back with ``TCGETS2``), so a servo configured for another baud rate
+does not hear it. Run the emulator in a separate process (``mode="process"``)
+when timing matters: the SDK busy-polls the port and would share the GIL with
+an emulator thread.
+
+Fault injection and inspection go through :class:`Emulator` methods, which in
+process mode are forwarded over a pipe.
+"""
+
+from __future__ import annotations
+
+import array
+import fcntl
+import logging
+import os
+import pty
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+import tty
+from dataclasses import asdict, dataclass
+from multiprocessing.connection import Connection
+from types import TracebackType
+
+from robodress.errors import HardwareError
+from robodress.hal.dynamixel.emulator.chain import FaultConfig, ServoChain
+from robodress.hal.dynamixel.emulator.protocol import InstructionParser
+from robodress.hal.dynamixel.emulator.servo import ServoSpec
+
+log = logging.getLogger(__name__)
+
+_TCGETS2 = 0x802C542A
+
+
+def pty_speed(fd: int) -> int:
+    """The line speed [bit/s] the host set on the pty (``struct termios2`` c_ospeed)."""
+    buf = array.array("i", [0] * 16)
+    fcntl.ioctl(fd, _TCGETS2, buf)
+    return int(buf[10])
+
+
+@dataclass
+class EmulatorOptions:
+    """Options of an emulated bus.
+
+    Attributes:
+        seed: Seed of the fault generator.
+        realtime: Delay each reply by the servo's Return Delay Time and its wire time.
+        boot_time: How long a rebooted servo stays silent [s].
+        log_goals: Record every Goal Position write (time, ticks) per servo.
+    """
+
+    seed: int = 0
+    realtime: bool = False
+    boot_time: float = 0.0
+    log_goals: bool = True
+
+
+class _Control:
+    """What the test side may do to a running chain (called by name)."""
+
+    def __init__(self, server: _Server) -> None:
+        self._s = server
+
+    @property
+    def _chain(self) -> ServoChain:
+        return self._s.chain
+
+    def _servo(self, dxl_id: int):  # noqa: ANN202
+        try:
+            return self._chain.servos[dxl_id]
+        except KeyError:
+            raise HardwareError(f"the emulator has no servo {dxl_id}") from None
+
+    def set_faults(self, drop_rate: float = 0.0, corrupt_rate: float = 0.0) -> None:
+        self._chain.faults = FaultConfig(drop_rate, corrupt_rate)
+
+    def silence(self, dxl_id: int, silent: bool = True) -> float:
+        self._servo(dxl_id).silent = silent
+        return time.monotonic()
+
+    def hardware_error(self, dxl_id: int, kind: str) -> float:
+        now = time.monotonic()
+        s = self._servo(dxl_id)
+        s.update(now)
+        s.raise_hardware_error(kind)
+        return now
+
+    def get(self, dxl_id: int, register: str) -> int:
+        s = self._servo(dxl_id)
+        s.update(time.monotonic())
+        return s.get(register)
+
+    def force(self, dxl_id: int, register: str, value: int) -> None:
+        """Set a register bypassing the access rules (e.g. a temperature)."""
+        s = self._servo(dxl_id)
+        s.update(time.monotonic())
+        s._set(register, value)  # noqa: SLF001 - the emulator's own back door
+
+    def set_firmware(self, dxl_id: int, firmware: int) -> None:
+        s = self._servo(dxl_id)
+        s.spec.firmware = firmware
+        s._set("Firmware Version", firmware)  # noqa: SLF001
+
+    def goal_log(self, clear: bool = True) -> dict[int, list[tuple[float, int]]]:
+        out = {}
+        for i, s in self._chain.servos.items():
+            out[i] = [(g.t, g.ticks) for g in s.goal_log]
+            if clear:
+                s.goal_log.clear()
+        return out
+
+    def stats(self) -> dict[str, int]:
+        return asdict(self._chain.stats)
+
+    def ids(self) -> list[int]:
+        return sorted(self._chain.servos)
+
+    def set_boot_time(self, seconds: float) -> None:
+        self._chain.boot_time = seconds
+
+    def vanish(self) -> None:
+        self._s.vanish_requested = True
+        self._s.wake()
+
+
+class _Server:
+    def __init__(self, specs: list[ServoSpec], options: EmulatorOptions) -> None:
+        self.options = options
+        self.chain = ServoChain.build(specs, time.monotonic(), options.seed)
+        self.chain.boot_time = options.boot_time
+        for s in self.chain.servos.values():
+            s.log_goals = options.log_goals
+        self.control = _Control(self)
+        self.lock = threading.Lock()
+        self.master, self.slave = pty.openpty()
+        tty.setraw(self.master)
+        tty.setraw(self.slave)
+        self.port = os.ttyname(self.slave)
+        self._parser = InstructionParser()
+        self._wake_r, self._wake_w = os.pipe()
+        self._running = True
+        self.vanish_requested = False
+
+    def wake(self) -> None:
+        os.write(self._wake_w, b"x")
+
+    def call(self, name: str, args: tuple, kwargs: dict) -> object:
+        if name.startswith("_") or not hasattr(self.control, name):
+            raise HardwareError(f"unknown emulator command {name!r}")
+        with self.lock:
+            return getattr(self.control, name)(*args, **kwargs)
+
+    def close_pty(self) -> None:
+        for fd in (self.master, self.slave):
+            if fd >= 0:
+                os.close(fd)
+        self.master = self.slave = -1
+
+    def stop(self) -> None:
+        self._running = False
+        self.wake()
+
+    def serve(self, conn: Connection | None = None) -> None:
+        """Answer packets until :meth:`stop` (or the control pipe closes)."""
+        try:
+            while self._running:
+                fds = [self._wake_r] + ([self.master] if self.master >= 0 else [])
+                if conn is not None:
+                    fds.append(conn.fileno())
+                ready, _, _ = select.select(fds, [], [], 0.5)
+                if self._wake_r in ready:
+                    os.read(self._wake_r, 64)
+                if self.vanish_requested:
+                    self.close_pty()
+                    self.vanish_requested = False
+                    continue
+                if self.master >= 0 and self.master in ready:
+                    self._on_bytes()
+                if conn is not None and conn.fileno() in ready:
+                    if not self._on_control(conn):
+                        break
+        finally:
+            self.close_pty()
+            os.close(self._wake_r)
+            os.close(self._wake_w)
+
+    def _on_bytes(self) -> None:
+        try:
+            data = os.read(self.master, 4096)
+        except OSError:
+            return
+        packets = self._parser.feed(data)
+        if not packets:
+            return
+        baud = pty_speed(self.master)
+        for ins in packets:
+            now = time.monotonic()
+            with self.lock:
+                reply = self.chain.handle(ins, baud, now)
+            if reply and self.master >= 0:
+                if self.options.realtime:
+                    time.sleep(500e-6 + len(reply) * 10.0 / baud)
+                os.write(self.master, reply)
+
+    def _on_control(self, conn: Connection) -> bool:
+        try:
+            name, args, kwargs = conn.recv()
+        except EOFError:
+            return False
+        if name == "__stop__":
+            conn.send(("ok", None))
+            return False
+        try:
+            conn.send(("ok", self.call(name, args, kwargs)))
+        except HardwareError as exc:
+            conn.send(("error", str(exc)))
+        return True
+
+
+def serve_process(fd: int) -> None:
+    """Entry point of the emulator process: specs and options arrive on the pipe ``fd``."""
+    conn = Connection(fd)
+    specs, options = conn.recv()
+    server = _Server(specs, options)
+    conn.send(server.port)
+    server.serve(conn)
+
+
+class Emulator:
+    """An emulated Protocol 2.0 servo chain on a pty (see the module docstring).
+
+    Args:
+        specs: The servos.
+        mode: ``"thread"`` (in this process) or ``"process"`` (its own process).
+        options: Emulator options.
+
+    Use as a context manager, or call :meth:`start` and :meth:`stop`.
+    """
+
+    def __init__(
+        self,
+        specs: list[ServoSpec],
+        mode: str = "process",
+        options: EmulatorOptions | None = None,
+    ) -> None:
+        if mode not in ("thread", "process"):
+            raise ValueError(f"mode must be 'thread' or 'process', got {mode!r}")
+        self.specs = specs
+        self.mode = mode
+        self.options = options or EmulatorOptions()
+        self.port = ""
+        self._server: _Server | None = None
+        self._thread: threading.Thread | None = None
+        self._proc: subprocess.Popen | None = None
+        self._conn: Connection | None = None
+
+    def start(self) -> Emulator:
+        if self.mode == "thread":
+            self._server = _Server(self.specs, self.options)
+            self.port = self._server.port
+            self._thread = threading.Thread(target=self._server.serve, daemon=True,
+                                            name="dynamixel-emulator")
+            self._thread.start()
+        else:
+            ours, theirs = socket.socketpair()
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "robodress.hal.dynamixel.emulator", str(theirs.fileno())],
+                pass_fds=[theirs.fileno()],
+            )
+            theirs.close()
+            self._conn = Connection(ours.detach())
+            self._conn.send((self.specs, self.options))
+            if not self._conn.poll(30.0):
+                self._proc.kill()
+                raise HardwareError("the emulator process did not start")
+            self.port = self._conn.recv()
+        log.debug("emulated bus on %s (%s)", self.port, self.mode)
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and remove the pty (idempotent)."""
+        if self._server is not None:
+            self._server.stop()
+            if self._thread is not None:
+                self._thread.join(timeout=5)
+            self._server = None
+        if self._proc is not None:
+            try:
+                self._conn.send(("__stop__", (), {}))
+                self._conn.poll(5.0)
+            except (BrokenPipeError, OSError):
+                pass
+            try:
+                self._proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+            self._conn.close()
+            self._proc = None
+
+    def __enter__(self) -> Emulator:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+    def call(self, name: str, *args: object, **kwargs: object) -> object:
+        """Run a control command (see the methods below) in the emulator."""
+        if self._server is not None:
+            return self._server.call(name, args, kwargs)
+        if self._conn is None:
+            raise HardwareError("the emulator is not running")
+        self._conn.send((name, args, kwargs))
+        status, value = self._conn.recv()
+        if status == "error":
+            raise HardwareError(str(value))
+        return value
+
+    # --- control commands ----------------------------------------------------------------
+    def set_faults(self, drop_rate: float = 0.0, corrupt_rate: float = 0.0) -> None:
+        """Drop / corrupt each reply with these probabilities."""
+        self.call("set_faults", drop_rate, corrupt_rate)
+
+    def silence(self, dxl_id: int, silent: bool = True) -> float:
+        """Make a servo stop (or resume) answering; returns the time [s, monotonic]."""
+        return float(self.call("silence", dxl_id, silent))
+
+    def hardware_error(self, dxl_id: int, kind: str) -> float:
+        """Raise a hardware error (overload, overheating, input_voltage, ...); returns the time."""
+        return float(self.call("hardware_error", dxl_id, kind))
+
+    def get(self, dxl_id: int, register: str) -> int:
+        """A register's value now."""
+        return int(self.call("get", dxl_id, register))
+
+    def force(self, dxl_id: int, register: str, value: int) -> None:
+        """Set a register regardless of access rules (temperature, voltage, ...)."""
+        self.call("force", dxl_id, register, value)
+
+    def set_firmware(self, dxl_id: int, firmware: int) -> None:
+        self.call("set_firmware", dxl_id, firmware)
+
+    def goal_log(self, clear: bool = True) -> dict[int, list[tuple[float, int]]]:
+        """Every Goal Position write per servo since the last call: (time [s], ticks)."""
+        return self.call("goal_log", clear)  # type: ignore[return-value]
+
+    def stats(self) -> dict[str, int]:
+        return self.call("stats")  # type: ignore[return-value]
+
+    def ids(self) -> list[int]:
+        return self.call("ids")  # type: ignore[return-value]
+
+    def set_boot_time(self, seconds: float) -> None:
+        self.call("set_boot_time", seconds)
+
+    def vanish(self) -> None:
+        """Close the pty: the port disappears under the host."""
+        self.call("vanish")

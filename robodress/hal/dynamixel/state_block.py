@@ -1,0 +1,107 @@
+"""Where the per-cycle state lives in the servos' memory, so one group read fetches it (pure).
+
+The state is Present Position, Present Velocity, Present Current (Load on the
+XL430), Hardware Error Status, Present Temperature, Present Input Voltage and
+Realtime Tick. Hardware Error Status (70) is far from the others (120-146), so
+by default each servo's Indirect Addresses map the 16 bytes next to each other
+at Indirect Data 1; models without indirect addressing are read as one
+contiguous block from 70 to 146 instead (77 bytes per servo).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from robodress.errors import ConfigError
+from robodress.hal.dynamixel.registers import ControlTable, Register
+from robodress.hal.dynamixel.units import unpack
+
+#: Fields of the state and the register holding each, in read order.
+STATE_FIELDS: tuple[tuple[str, tuple[Register, ...]], ...] = (
+    ("position", (Register.PRESENT_POSITION,)),
+    ("velocity", (Register.PRESENT_VELOCITY,)),
+    ("current", (Register.PRESENT_CURRENT, Register.PRESENT_LOAD)),
+    ("hardware_error", (Register.HARDWARE_ERROR_STATUS,)),
+    ("temperature", (Register.PRESENT_TEMPERATURE,)),
+    ("voltage", (Register.PRESENT_INPUT_VOLTAGE,)),
+    ("tick", (Register.REALTIME_TICK,)),
+)
+
+
+@dataclass(frozen=True)
+class FieldSlot:
+    """A field inside the read block: byte offset, size, signed."""
+
+    offset: int
+    size: int
+    signed: bool
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """How to read the state of every servo with one group read.
+
+    Attributes:
+        mode: ``"indirect"`` or ``"block"``.
+        address: Start address of the group read.
+        size: Bytes per servo.
+        slots: Field name -> where it is in the block.
+        indirect: (Indirect Address register, target address) pairs to write at connect.
+    """
+
+    mode: str
+    address: int
+    size: int
+    slots: dict[str, FieldSlot]
+    indirect: tuple[tuple[int, int], ...] = ()
+
+    def decode(self, data: bytes | bytearray) -> dict[str, int]:
+        """Field values from one servo's block (signed where the register is)."""
+        return {
+            name: unpack(data[s.offset : s.offset + s.size], s.signed)
+            for name, s in self.slots.items()
+        }
+
+
+def _field_register(table: ControlTable, candidates: tuple[Register, ...]) -> Register:
+    for r in candidates:
+        if table.has(r):
+            return r
+    raise ConfigError(None, table.model, f"the model has none of {[r.value for r in candidates]}")
+
+
+def plan_state_layout(tables: list[ControlTable], mode: str = "auto") -> StateLayout:
+    """The layout for a bus of these models (``mode``: auto, indirect or block).
+
+    Raises:
+        ConfigError: The models disagree on an address, or ``indirect`` was asked of a
+            model without indirect addressing.
+    """
+    first = tables[0]
+    regs = [(name, _field_register(first, c)) for name, c in STATE_FIELDS]
+    for t in tables[1:]:
+        for (name, r), (_, c) in zip(regs, STATE_FIELDS):
+            other = _field_register(t, c)
+            if t.spec(other).address != first.spec(r).address:
+                raise ConfigError(None, t.model, f"{name} is not where {first.model} has it")
+    can_indirect = all(t.indirect_banks for t in tables) and len(
+        {t.indirect_banks[0] for t in tables}
+    ) == 1
+    if mode == "indirect" and not can_indirect:
+        raise ConfigError(None, "state_read", "a model on this bus has no indirect addressing")
+    if mode in ("auto", "indirect") and can_indirect:
+        adr0, data0, _count = first.indirect_banks[0]
+        slots, pairs, offset = {}, [], 0
+        for name, r in regs:
+            spec = first.spec(r)
+            slots[name] = FieldSlot(offset, spec.size, spec.signed)
+            for b in range(spec.size):
+                pairs.append((adr0 + 2 * (offset + b), spec.address + b))
+            offset += spec.size
+        return StateLayout("indirect", data0, offset, slots, tuple(pairs))
+    specs = [first.spec(r) for _, r in regs]
+    start = min(s.address for s in specs)
+    end = max(s.address + s.size for s in specs)
+    slots = {name: FieldSlot(s.address - start, s.size, s.signed)
+             for (name, _), s in zip(regs, specs)}
+    return StateLayout("block", start, end - start, slots)
