@@ -29,7 +29,7 @@ OUTER, INNER, STRIP = 0, 1, 2
 DEFAULT_OFFSET = 0.003  # [m] half the distance between the layers
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TwoLayerMesh:
     """Outer and inner copies of a single-layer mesh, closed at the boundary.
 
@@ -43,6 +43,8 @@ class TwoLayerMesh:
         face_layer: :data:`OUTER`, :data:`INNER` or :data:`STRIP` per face.
         offset: Distance of each layer from the source surface [m].
         rest_positions: Positions from the garment's rest shape [m]. Shape (2n, 3).
+        cache: Per-vertex fields computed once on the rest mesh (geodesic distances,
+            see :func:`robodress.cloth.geodesic.feature_distance`).
     """
 
     faces: NDArray[np.int64] = field(repr=False)
@@ -53,6 +55,7 @@ class TwoLayerMesh:
     rest_positions: NDArray[np.float64] = field(repr=False)
     _single_faces: NDArray[np.int64] = field(repr=False)
     _corner_to_vertex: sp.csr_matrix = field(repr=False)
+    cache: dict[object, NDArray[np.float64]] = field(default_factory=dict, repr=False)
 
     @classmethod
     def from_garment(cls, garment: Garment, offset: float = DEFAULT_OFFSET) -> TwoLayerMesh:

@@ -92,3 +92,22 @@ def test_occluders_hide_cloth_and_empty_view(tube):
     assert render_cubemap(p, tl.faces, values, eye, rot, occluders=plate[:, ::-1]).pick() is None
     away = pick_goal(p + [5.0, 0.0, 0.0], tl.faces, np.full(len(p), np.inf), eye, rot)
     assert away is None
+
+
+def test_alignment_goal_from_outside_and_inside_the_opening():
+    from robodress.cloth import AlignmentGoal
+
+    g = make_sleeve(n_vertices=500)
+    goal = AlignmentGoal(g, "armhole_target")
+    rot = Rotation.from_euler("x", 180, degrees=True).as_matrix()  # effector z points down
+    # above the armhole: the inside of the sleeve is visible through the opening
+    cube = goal.render(g.vertices, [0.0, 0.0, 0.12], rot)
+    above = cube.pick()
+    assert above is not None and above.direction[2] < -0.5
+    tri = cube.triangle[above.face, above.pixel[1], above.pixel[0]]
+    assert goal.two_layer.face_layer[tri] == 1  # inner layer
+    assert above.value < 0.09
+    # inside, just past the rim: the pick is on the target ring, farther down
+    inside = goal.pick(g.vertices, [0.0, 0.0, -0.03], rot)
+    assert inside is not None and inside.value < 0.02
+    assert inside.point[2] == pytest.approx(-0.09, abs=0.015)
