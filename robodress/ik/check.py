@@ -27,6 +27,7 @@ class CheckReport:
         residual: Largest effector position error [m] (inf when not finite).
         errors: Position error of each effector [m], shape (ne,).
         min_clearance: Smallest sphere surface distance over the checked pairs [m].
+        anchor_error: Distance of the anchor site from its position [m] (0 without one).
     """
 
     ok: bool
@@ -34,6 +35,7 @@ class CheckReport:
     residual: float
     errors: np.ndarray
     min_clearance: float
+    anchor_error: float = 0.0
 
 
 class PoseChecker:
@@ -49,6 +51,7 @@ class PoseChecker:
         moving_spheres: Sphere indices checked against obstacles, shape (nm,).
         joint_tol: Tolerance on bounds and speed [rad].
         sphere_tol: Tolerated penetration [m].
+        anchor_site: Site whose displacement is measured, or None.
     """
 
     def __init__(
@@ -59,8 +62,10 @@ class PoseChecker:
         moving_spheres: np.ndarray,
         joint_tol: float,
         sphere_tol: float,
+        anchor_site: str | None = None,
     ) -> None:
         self.rig = rig
+        self.anchor_id = None if anchor_site is None else site_id(rig, anchor_site)
         self.model = rig.mj_model
         self.data = mujoco.MjData(self.model)
         self.site_ids = np.array([site_id(rig, e) for e in effectors], dtype=int)
@@ -107,6 +112,7 @@ class PoseChecker:
         q_n: np.ndarray | None,
         targets: np.ndarray,
         obstacles: np.ndarray | None,
+        anchor: np.ndarray | None = None,
     ) -> CheckReport:
         """Check a full pose.
 
@@ -117,6 +123,7 @@ class PoseChecker:
             q_n: The last command when a speed window applies, else None.
             targets: Effector targets [m], shape (ne, 3).
             obstacles: Obstacle spheres ``(x, y, z, r)``, shape (k, 4), or None.
+            anchor: Where the anchor site should be [m], shape (3,), or None.
         """
         ne = len(self.site_ids)
         if q.shape != (self.rig.nq,) or not np.isfinite(q).all():
@@ -142,4 +149,8 @@ class PoseChecker:
             problems.append(f"spheres overlap by {-min_gap * 1e3:.2f} mm")
         errors = np.linalg.norm(self.data.site_xpos[self.site_ids] - targets, axis=1)
         residual = float(errors.max()) if ne else 0.0
-        return CheckReport(not problems, "; ".join(problems), residual, errors, min_gap)
+        anchor_error = 0.0
+        if anchor is not None and self.anchor_id is not None:
+            anchor_error = float(np.linalg.norm(self.data.site_xpos[self.anchor_id] - anchor))
+        ok, reason = not problems, "; ".join(problems)
+        return CheckReport(ok, reason, residual, errors, min_gap, anchor_error)

@@ -114,6 +114,14 @@ class IKProblem:
         obstacle_rows: ``(moving sphere, obstacle slot)`` of each obstacle gap, shape (no, 2).
         layout: Slices of the parameter vector.
         n_gaps: ``np + no``, the rows of ``g``.
+        residual_names: The least-squares cost terms, in weight order.
+        residuals: Their expressions ``e(x, P)`` (and ``anchor``), by name.
+        cost: The objective ``sum_j W_j (x_j - x_ref_j)^2 + sum_k c_k ||e_k||^2``.
+        gap: Sphere surface distances ``g(x, P)`` [m], shape (ng, 1); constraint ``g >= 0``.
+        anchor: Anchor displacement ``p_anchor(x) - p_anchor^n`` [m], shape (3, 1) or
+            (0, 1); constraint ``anchor == 0`` (the seed's anchor-node equality).
+        function: ``(x, P) -> (cost, grad, hess, errors, violation, gap, J_gap,
+            anchor, J_anchor, eq, J_eq)``, evaluated through :class:`Linearizer`.
     """
 
     def __init__(
@@ -145,8 +153,8 @@ class IKProblem:
         names = ["position"]
         names += ["orientation"] if terms.orientation_weight > 0 else []
         names += ["stretch"] if terms.stretch_weight > 0 else []
-        names += ["anchor"] if terms.anchor_site is not None else []
         self.residual_names = names
+        self.anchored = terms.anchor_site is not None
         sizes = {
             "q_hold": nq,
             "targets": 3 * ne,
@@ -155,7 +163,7 @@ class IKProblem:
             "weights": len(names),
             "direction": 3 if "orientation" in names else 0,
             "stretch": 3 if "stretch" in names else 0,
-            "anchor": 3 if "anchor" in names else 0,
+            "anchor": 3 if self.anchored else 0,
             "obstacles": 4 * n_obs,
         }
         slices, start = {}, 0
@@ -172,6 +180,8 @@ class IKProblem:
         ex = forward_expressions(rig, q)
         self.residuals = self._residuals(ex, body_mask)
         self.gap = self._gaps(ex)
+        anchor = self.residuals.get("anchor", ca.SX(0, 1))
+        self.anchor = anchor
 
         lay = self.layout
         w_joint, w_res = self.P[lay.joint_weight], self.P[lay.weights]
@@ -188,10 +198,20 @@ class IKProblem:
         self.cost = cost
         e_pos = ca.reshape(self.residuals["position"], 3, ne)
         errors = ca.sqrt(ca.sum1(e_pos * e_pos)).T
-        violation = ca.sum1(ca.fmax(-self.gap, 0)) if self.n_gaps else ca.SX(1, 1)
-        # J_gap^T is stored column-major, i.e. J_gap row-major: rows can be sliced for DAQP.
-        outs = [cost, grad, hess, errors, violation, self.gap, ca.jacobian(self.gap, self.x).T]
-        self.out_names = ["cost", "grad", "hess", "errors", "violation", "gap", "J_gap"]
+        # Constraint violation of the merit: sphere penetration plus anchor displacement [m].
+        violation = ca.sum1(ca.fmax(-self.gap, 0)) + ca.sum1(ca.fabs(anchor))
+        # The positions and the anchor: the SQP's correction step projects onto them.
+        eq = ca.vertcat(self.residuals["position"], anchor)
+        # Jacobians are returned transposed: column-major J^T is J row-major, so rows can be
+        # sliced for DAQP without a copy of the layout.
+        outs = [
+            cost, grad, hess, errors, violation, self.gap, ca.jacobian(self.gap, self.x).T,
+            anchor, ca.jacobian(anchor, self.x).T, eq, ca.jacobian(eq, self.x).T,
+        ]  # fmt: skip
+        self.out_names = [
+            "cost", "grad", "hess", "errors", "violation", "gap", "J_gap",
+            "anchor", "J_anchor", "eq", "J_eq",
+        ]  # fmt: skip
         opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} if jit else {}
         self.function = ca.Function(
             "ik_qp_data", [self.x, self.P], [ca.densify(o) for o in outs], opts
@@ -207,7 +227,6 @@ class IKProblem:
             "position": t.position_weight,
             "orientation": 0.5 * t.orientation_weight,
             "stretch": 0.5 * t.stretch_weight,
-            "anchor": t.anchor_weight,
         }
         return np.array([factor[n] for n in self.residual_names])
 
@@ -232,7 +251,7 @@ class IKProblem:
             d_s = P[lay.stretch]
             out["stretch"] = ca.vertcat(*[ex.body_R[b] @ ca.DM(axis) - d_s for b, axis in axes])
             self.stretch_bodies = [rig.mj_model.body(b).name for b, _ in axes]
-        if "anchor" in self.residual_names:
+        if terms.anchor_site is not None:
             out["anchor"] = ex.site_position(site_id(rig, terms.anchor_site)) - P[lay.anchor]
         return out
 
@@ -276,8 +295,10 @@ class Linearizer:
     Write the inputs into :attr:`x` and :attr:`P` (in place) and call
     :meth:`evaluate`; the outputs appear in :attr:`out`: ``cost`` (1,), ``grad``
     (na,), ``hess`` (na, na), ``errors`` (ne,) effector position errors [m],
-    ``violation`` (1,) summed sphere penetration [m], ``gap`` (ng,) [m] and ``J_gap``
-    (ng, na) [m/rad], C-contiguous. Each instance owns its arrays, so two of them can
+    ``violation`` (1,) summed sphere penetration [m], ``gap`` (ng,) [m], ``J_gap``
+    (ng, na) [m/rad], C-contiguous, the anchor displacement ``anchor`` (3,) or (0,) [m]
+    with ``J_anchor``, and the position and anchor residuals stacked, ``eq`` (neq,) [m]
+    with ``J_eq`` (neq, na). Each instance owns its arrays, so two of them can
     hold the linearisations of two iterates.
     """
 
@@ -290,6 +311,8 @@ class Linearizer:
         self.out["hess"] = self.out["hess"].reshape(f.size_out(2), order="F")
         ng, na = problem.n_gaps, f.nnz_in(0)
         self.out["J_gap"] = self.out["J_gap"].reshape(ng, na)
+        self.out["J_eq"] = self.out["J_eq"].reshape(-1, na)
+        self.out["J_anchor"] = self.out["J_anchor"].reshape(-1, na)
         self._buf, self._eval = f.buffer()
         self._buf.set_arg(0, memoryview(self.x))
         self._buf.set_arg(1, memoryview(self.P))

@@ -2,9 +2,10 @@
 
 A keyframe target can lie across a joint limit from ``q_n``, where a local solver
 stalls (about one far target in five on the reference arm). The library holds
-random collision-free poses of the active joints with the effector positions they
-reach; a solve that does not reach its target from ``q_n`` restarts from the
-library poses whose effectors are nearest to the targets.
+random collision-free poses of the joints that move the effectors, with the
+effector positions they reach; a solve that does not reach its target from
+``q_n`` restarts from the library poses whose effectors are nearest to the
+targets. Other active joints (e.g. an anchored arm) keep their start values.
 """
 
 from __future__ import annotations
@@ -15,11 +16,11 @@ from robodress.ik.check import PoseChecker
 
 
 class SeedLibrary:
-    """Collision-free poses of the active joints and where they put the effectors.
+    """Collision-free poses of the effector joints and where they put the effectors.
 
     Args:
         checker: The solver's checker (its FK, sites and sphere pairs).
-        active: Active joint indices, shape (na,).
+        active: Joint indices (into q) that the library varies, shape (nv,).
         q_held: Values of the other joints while sampling [rad], shape (nq,).
         size: Number of poses to keep.
         rng: Random source.
@@ -51,7 +52,7 @@ class SeedLibrary:
         self.positions = np.array(positions).reshape(len(self.poses), -1, 3)
 
     def nearest(self, targets: np.ndarray, k: int) -> np.ndarray:
-        """The ``k`` poses whose effectors are nearest to ``targets`` (ne, 3), shape (k, na)."""
+        """The ``k`` poses whose effectors are nearest to ``targets`` (ne, 3), shape (k, nv)."""
         if k <= 0 or len(self.poses) == 0:
             return self.poses[:0]
         dist = np.linalg.norm(self.positions - targets[None], axis=2).sum(axis=1)

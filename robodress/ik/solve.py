@@ -88,15 +88,16 @@ class IKSolver:
             w = np.broadcast_to(np.asarray(terms.joint_weight, dtype=float), (len(active),))
         except ValueError:
             raise IKError(f"joint_weight must be one value or {len(active)} values") from None
-        if np.any(w <= 0) or min(terms.position_weight, terms.anchor_weight) <= 0:
-            raise IKError("joint, position and anchor weights must be > 0")
+        if np.any(w <= 0) or terms.position_weight <= 0:
+            raise IKError("joint and position weights must be > 0")
         self._joint_weight = w.copy()
         self.problem = IKProblem(rig, self.effectors, self.active, terms, jit=settings.jit)
-        self._lins = (self.problem.buffers(), self.problem.buffers())
+        self._lins = tuple(self.problem.buffers() for _ in range(3))
         pb, st = self.problem, settings
         self.checker = PoseChecker(
-            rig, self.effectors, pb.pairs, pb.moving_spheres, st.joint_tol, st.sphere_tol
-        )
+            rig, self.effectors, pb.pairs, pb.moving_spheres, st.joint_tol, st.sphere_tol,
+            terms.anchor_site,
+        )  # fmt: skip
         self._term_weights = self.problem.default_weights()
 
     # ------------------------------------------------------------------ public
@@ -118,26 +119,46 @@ class IKSolver:
         it_total = 0
         failure = ""
         best: tuple[np.ndarray, CheckReport] | None = None
+        best_key = (True, np.inf)
         for k, x0 in enumerate(self._starts(prep)):
-            if k > 0 and best is not None and best[1].residual <= self.settings.reach_tol:
+            if k > 0 and best is not None and self._reached(best[1]):
                 break
             out = run_sqp(self._lins, x0, lo, hi, self.settings)
             it_total += out.iterations
             q = self._full(prep, out.x)
             report = self._check(q, prep)
-            if report.ok and (best is None or report.residual < best[1].residual):
-                best = (q, report)
-            elif not report.ok:
+            if not report.ok:
                 logger.debug("IK start %d rejected by the re-check: %s", k, report.reason)
                 failure = f"solver answer rejected ({out.status}): {report.reason}"
+                continue
+            # A pose that keeps the anchor beats any that moves it; then the lower cost wins.
+            key = (report.anchor_error > self.settings.reach_tol, out.cost)
+            if key < best_key:
+                best, best_key = (q, report), key
         if best is not None:
             q, report = best
-            reached = report.residual <= self.settings.reach_tol
-            reason = "" if reached else f"target not reached: {report.residual * 1e3:.2f} mm away"
-            return IKResult(
-                q, reached, report.residual, "solved", reason, it_total, report.min_clearance
-            )
+            return self._result(q, report, "solved", "", it_total)
         return self._fallback(prep, failure, it_total)
+
+    def _reached(self, report: CheckReport) -> bool:
+        tol = self.settings.reach_tol
+        return report.residual <= tol and report.anchor_error <= tol
+
+    def _result(
+        self, q: np.ndarray, report: CheckReport, status: str, reason: str, iterations: int
+    ) -> IKResult:
+        reached = self._reached(report)
+        if not reached:
+            notes = [reason] if reason else []
+            if report.residual > self.settings.reach_tol:
+                notes.append(f"target not reached: {report.residual * 1e3:.2f} mm away")
+            if report.anchor_error > self.settings.reach_tol:
+                notes.append(f"anchor moved {report.anchor_error * 1e3:.2f} mm")
+            reason = "; ".join(notes)
+        return IKResult(
+            q, reached, report.residual, status, reason, iterations, report.min_clearance,
+            report.anchor_error,
+        )  # fmt: skip
 
     # ----------------------------------------------------------------- helpers
 
@@ -148,7 +169,10 @@ class IKSolver:
 
     def _check(self, q: np.ndarray, prep: Prepared) -> CheckReport:
         q_n = prep.q_n if prep.speed else None
-        return self.checker.check(q, prep.lower, prep.upper, q_n, prep.targets, prep.obstacles)
+        anchor = self._lins[0].P[self.problem.layout.anchor] if self.problem.anchored else None
+        return self.checker.check(
+            q, prep.lower, prep.upper, q_n, prep.targets, prep.obstacles, anchor
+        )
 
     def _starts(self, prep: Prepared) -> Iterator[np.ndarray]:
         """``q_init``, then (no speed window only) library poses near the targets."""
@@ -156,21 +180,23 @@ class IKSolver:
         yield prep.q_init[a]
         if prep.speed or self.settings.restarts <= 0:
             return
+        chains = {j for e in self.effectors for j in self.rig.effector(e).chain}
+        varied = np.array([k for k, j in enumerate(a) if j in chains], dtype=int)
         if self._seeds is None:
             self._seeds = SeedLibrary(
-                self.checker, a, self.rig.home, self.settings.seed_library, self._rng
+                self.checker, a[varied], self.rig.home, self.settings.seed_library, self._rng
             )
-        yield from self._seeds.nearest(prep.targets, self.settings.restarts)
+        for pose in self._seeds.nearest(prep.targets, self.settings.restarts):
+            x = prep.q_init[a].copy()
+            x[varied] = pose
+            yield x
 
     def _fallback(self, prep: Prepared, failure: str, iterations: int) -> IKResult:
         q_hold = prep.q_hold
         report = self._check(q_hold, prep)
         if report.ok:
             logger.warning("IK holds q_n: %s", failure)
-            return IKResult(
-                q_hold, report.residual <= self.settings.reach_tol, report.residual, "held",
-                failure, iterations, report.min_clearance,
-            )  # fmt: skip
+            return self._result(q_hold, report, "held", failure, iterations)
         a, lay = self.active, self.problem.layout
         for lin in self._lins:  # nearest safe pose: only ||q - q_n||^2 and the constraints
             lin.P[lay.x_ref] = q_hold[a]
@@ -182,10 +208,7 @@ class IKSolver:
         if rec.ok:
             reason = f"{failure}; q_n is unsafe ({report.reason}): moved to the nearest safe pose"
             logger.warning("IK recovery: %s", reason)
-            return IKResult(
-                q, rec.residual <= self.settings.reach_tol, rec.residual, "recovered", reason,
-                iterations + out.iterations, rec.min_clearance,
-            )  # fmt: skip
+            return self._result(q, rec, "recovered", reason, iterations + out.iterations)
         raise NoSafePoseError(
             f"no safe pose in the box: q_n is unsafe ({report.reason}) and the nearest pose "
             f"found is too ({rec.reason}); solver: {failure}"
@@ -222,4 +245,5 @@ class IKSolver:
             slots = np.tile(PARKED_OBSTACLE, (terms.max_obstacles, 1))
             slots[: len(prep.obstacles)] = prep.obstacles
             P[lay.obstacles] = slots.ravel()
-        self._lins[1].P[:] = P
+        for lin in self._lins[1:]:
+            lin.P[:] = P

@@ -21,10 +21,11 @@ class IKTerms:
     """Terms and weights of the seed's collision-free IK (Equation IK and its extras).
 
     The cost is ``sum_j w_j (q_j - q_ref_j)^2 + position_weight * sum_e ||p_e(q) - p_e^*||^2
-    + orientation_weight * E_orientation + stretch_weight * E_stretch
-    + anchor_weight * ||p_anchor(q) - p_anchor^n||^2``. The positions are the seed's
-    equality constraints written as a heavily penalised slack, so an unreachable
-    target yields the feasible pose closest to it instead of a failure.
+    + orientation_weight * E_orientation + stretch_weight * E_stretch``, subject to the
+    bounds, the sphere separation and, with an anchor, ``p_anchor(q) = p_anchor^n``.
+    The positions are the seed's equality constraints written as a heavily
+    penalised slack, so an unreachable target yields the feasible pose closest to it
+    instead of a failure.
 
     Attributes:
         joint_weight: ``W``, one value or one per active joint [1/rad^2].
@@ -35,8 +36,8 @@ class IKTerms:
         stretch_weight: Weight of ``E_stretch = sum_i 1 - d_stretch^T r_i(q)``; 0 leaves it out.
         stretch_effector: Effector whose limb stretches (default: the first effector); ``r_i``
             is the longest capsule axis of each limb body moved by an active joint.
-        anchor_site: Site held in place (the seed's anchor node), or None.
-        anchor_weight: Penalty on the anchor's displacement [1/m^2].
+        anchor_site: Site held in place (the seed's anchor node, an equality
+            constraint), or None.
         max_obstacles: How many static obstacle spheres a request may pass.
     """
 
@@ -47,7 +48,6 @@ class IKTerms:
     stretch_weight: float = 0.0
     stretch_effector: str | None = None
     anchor_site: str | None = None
-    anchor_weight: float = 1e8
     max_obstacles: int = 0
 
 
@@ -123,13 +123,16 @@ class IKResult:
 
     Attributes:
         q: The pose to command [rad], shape (nq,).
-        reached: Every effector is within ``IKSettings.reach_tol`` of its target.
+        reached: Every effector is within ``IKSettings.reach_tol`` of its target (and
+            the anchor, if any, within it of its position).
         residual: Largest effector position error, from MuJoCo's FK [m].
         status: ``"solved"`` (the optimiser's pose), ``"held"`` (``q_n`` kept, it was
             safe), ``"recovered"`` (the nearest safe pose to ``q_n`` in the box).
         reason: Why a fallback was used or the target was not reached ("" otherwise).
         iterations: QP steps taken, all starts included.
         min_clearance: Smallest checked sphere surface distance at ``q`` [m].
+        anchor_error: Distance of the anchor site from its position, from MuJoCo's FK
+            [m] (0 without an anchor).
     """
 
     q: np.ndarray
@@ -139,3 +142,4 @@ class IKResult:
     reason: str
     iterations: int
     min_clearance: float
+    anchor_error: float = 0.0

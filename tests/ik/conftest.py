@@ -18,7 +18,8 @@ def kin(rig: RigModel) -> MujocoKinematics:
 @pytest.fixture(scope="session")
 def tick_solver(rig: RigModel) -> IKSolver:
     """The alignment tick: right hand, right arm active, orientation term on."""
-    return IKSolver(rig, ["r_hand"], RIGHT_ARM, IKTerms(orientation_weight=1.0, max_obstacles=4))
+    terms = IKTerms(joint_weight=0.1, orientation_weight=1.0, max_obstacles=4)
+    return IKSolver(rig, ["r_hand"], RIGHT_ARM, terms)
 
 
 @pytest.fixture(scope="session")

@@ -11,8 +11,9 @@ RIGHT_ARM = list(range(7, 13))
 
 
 def tick_box(rig: RigModel, q_n: np.ndarray) -> CommandBox:
-    """The safety module's box around a resting last command."""
-    return command_box(JointLimits.from_rig(rig), q_n, np.zeros(rig.nq), rig.control_dt)
+    """The safety module's limits and speed window around the last command."""
+    limits = JointLimits.from_rig(rig)
+    return command_box(limits, q_n, np.zeros(rig.nq), rig.control_dt, use_acceleration=False)
 
 
 def active_clearance(rig: RigModel, kin: MujocoKinematics, q: np.ndarray) -> float:
