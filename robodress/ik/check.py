@@ -102,7 +102,8 @@ class PoseChecker:
         cm = c[self.moving]
         rm = self.rig.spheres.radii[self.moving]
         gap = np.linalg.norm(cm[:, None, :] - obstacles[None, :, :3], axis=2)
-        return np.concatenate([d, (gap - rm[:, None] - obstacles[None, :, 3]).ravel()])
+        # Obstacle-major, like IKProblem.obstacle_rows.
+        return np.concatenate([d, (gap - rm[:, None] - obstacles[None, :, 3]).T.ravel()])
 
     def check(
         self,

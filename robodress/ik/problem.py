@@ -279,6 +279,13 @@ class IKProblem:
             raise IKError(f"effector {effector!r}: its tip site must sit on the same body")
         return (ex.site_position(tid) - ex.site_position(sid)) / length
 
+    def nlp(self) -> dict[str, ca.SX]:
+        """The same problem as an NLP for ``casadi.nlpsol``: ``g = [gap; anchor]``.
+
+        Bounds: ``0 <= gap`` and ``anchor == 0`` (see :meth:`IKSolver.nlp_arguments`).
+        """
+        return {"x": self.x, "p": self.P, "f": self.cost, "g": ca.vertcat(self.gap, self.anchor)}
+
     def buffers(self) -> Linearizer:
         """A zero-copy evaluator of the linearisation with its own output arrays."""
         return Linearizer(self)

@@ -140,6 +140,35 @@ class IKSolver:
             return self._result(q, report, "solved", "", it_total)
         return self._fallback(prep, failure, it_total)
 
+    def nlp_arguments(self, request: IKRequest) -> dict[str, np.ndarray]:
+        """Arguments of a ``casadi.nlpsol`` built on ``self.problem.nlp()`` for ``request``.
+
+        Used to solve the very same problem with another NLP solver (the benchmark's
+        ipopt baseline): ``x0`` (the start), ``p``, ``lbx``/``ubx`` (the bounds of the
+        active joints) and ``lbg``/``ubg``.
+        """
+        prep = prepare(
+            self.rig, self.effectors, request, self.terms.max_obstacles, self.settings.joint_tol
+        )
+        self._write_parameters(prep, request)
+        a, n_anchor = self.active, int(self.problem.anchor.numel())
+        ng = self.problem.n_gaps
+        return {
+            "x0": prep.q_init[a].copy(),
+            "p": self._lins[0].P.copy(),
+            "lbx": prep.lower[a].copy(),
+            "ubx": prep.upper[a].copy(),
+            "lbg": np.zeros(ng + n_anchor),
+            "ubg": np.concatenate([np.full(ng, np.inf), np.zeros(n_anchor)]),
+        }
+
+    def full_pose(self, x: np.ndarray, request: IKRequest) -> np.ndarray:
+        """The full pose (nq,) of active joint values ``x`` (na,), held joints from ``request``."""
+        prep = prepare(
+            self.rig, self.effectors, request, self.terms.max_obstacles, self.settings.joint_tol
+        )
+        return self._full(prep, np.asarray(x, dtype=float))
+
     def _reached(self, report: CheckReport) -> bool:
         tol = self.settings.reach_tol
         return report.residual <= tol and report.anchor_error <= tol
