@@ -54,7 +54,7 @@ from robodress.hal.dynamixel.units import (
     profile_velocity_units,
 )
 from robodress.model.rig import RigModel
-from robodress.safety import CommandFilter, JointLimits
+from robodress.safety import CommandFilter, JointLimits, braking_speed
 
 log = logging.getLogger(__name__)
 
@@ -425,13 +425,22 @@ class DynamixelBackend(Backend):
             raise ServoFaultError(self.safety.stopped)
         g = self.config.file.gripper
         if g is not None and self._gripper_target is not None:
-            q_target[self.rig.joint_index(g.joint)] = self._gripper_target
+            k = self.rig.joint_index(g.joint)
+            q_target[k] = self._gripper_step(k)
         if not self.safety.may_write(self._clock()):
             reason = self.safety.blocked_reason(self._clock())
             q_hold = self.filter.hold()
             return CommandReport(q_hold, q_target, np.abs(q_hold - q_target) > 1e-12, True,
                                  (f"write blocked: {reason}",))
         return super().send_positions(q_target)
+
+    def _gripper_step(self, k: int) -> float:
+        """Next gripper target [rad]: toward open/closed, slowing so it stops on it."""
+        last = float(self.filter.q_cmd[k])
+        err = self._gripper_target - last
+        v = min(self.limits.v_max[k], float(braking_speed(
+            np.array([abs(err)]), self.limits.a_max[k:k + 1], self._dt)[0]))
+        return last + float(np.clip(err, -v * self._dt, v * self._dt))
 
     def _write_goal(self, q: np.ndarray) -> None:
         ticks = self.tick_map.to_ticks(q)

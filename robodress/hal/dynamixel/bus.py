@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import os
 import select
+import termios
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -67,6 +68,9 @@ SUPPORTED_BAUDS = sorted(
     {9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1_000_000,
      1_152_000, 2_000_000, 2_500_000, 3_000_000, 3_500_000, 4_000_000, 4_500_000}
 )
+
+
+_PORT_ERRORS = (serial.SerialException, OSError, termios.error, TypeError)
 
 
 class PortLostError(HardwareError):
@@ -146,19 +150,19 @@ class DxlPort(PortHandler):
                 if remaining > 0:
                     select.select([self.ser.fileno()], [], [], remaining)
             return self.ser.read(length)
-        except (serial.SerialException, OSError) as exc:
+        except _PORT_ERRORS as exc:
             raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
 
     def writePort(self, packet: list[int]) -> int:  # noqa: N802
         try:
             return self.ser.write(bytes(packet))
-        except (serial.SerialException, OSError) as exc:
+        except _PORT_ERRORS as exc:
             raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
 
     def clearPort(self) -> None:  # noqa: N802
         try:
             self.ser.reset_input_buffer()
-        except (serial.SerialException, OSError, TypeError) as exc:
+        except _PORT_ERRORS as exc:
             raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
 
 

@@ -143,6 +143,8 @@ class _Server:
         self.master, self.slave = pty.openpty()
         tty.setraw(self.master)
         tty.setraw(self.slave)
+        os.set_blocking(self.master, False)
+        self.io_lock = threading.Lock()
         self.port = os.ttyname(self.slave)
         self._parser = InstructionParser()
         self._wake_r, self._wake_w = os.pipe()
@@ -152,7 +154,18 @@ class _Server:
     def wake(self) -> None:
         os.write(self._wake_w, b"x")
 
+    def drain(self, wait: float = 0.005) -> None:
+        """Handle every byte the host has sent so far (waits ``wait`` [s] for the first)."""
+        with self.io_lock:
+            timeout = wait
+            while self.master >= 0 and select.select([self.master], [], [], timeout)[0]:
+                self._read_and_answer()
+                timeout = 0.0
+
     def call(self, name: str, args: tuple, kwargs: dict) -> object:
+        if name == "sync":
+            self.drain()
+            return None
         if name.startswith("_") or not hasattr(self.control, name):
             raise HardwareError(f"unknown emulator command {name!r}")
         with self.lock:
@@ -193,9 +206,13 @@ class _Server:
             os.close(self._wake_w)
 
     def _on_bytes(self) -> None:
+        with self.io_lock:
+            self._read_and_answer()
+
+    def _read_and_answer(self) -> None:
         try:
             data = os.read(self.master, 4096)
-        except OSError:
+        except OSError:  # nothing left (another reader took it) or the pty is closing
             return
         packets = self._parser.feed(data)
         if not packets:
@@ -365,6 +382,10 @@ class Emulator:
 
     def set_boot_time(self, seconds: float) -> None:
         self.call("set_boot_time", seconds)
+
+    def sync(self) -> None:
+        """Wait until the emulator has handled everything the host sent (e.g. a Sync Write)."""
+        self.call("sync")
 
     def vanish(self) -> None:
         """Close the pty: the port disappears under the host."""
