@@ -96,7 +96,7 @@
       <body name="l_shoulder" pos="0 0.18 1.25">
         <inertial pos="0 0 0" mass="0.17" diaginertia="0.0002 0.0002 0.0002"/>
         <joint name="l_shoulder_pitch" class="xm540" axis="0 -1 0" range="-0.8 2.8"/>
-        <joint name="l_shoulder_roll" class="xm540" axis="1 0 0" range="-0.25 1.6"/>
+        <joint name="l_shoulder_roll" class="xm540" axis="1 0 0" range="-0.6 1.6"/>
         <geom class="visual" type="box" size="0.03 0.03 0.03"/>
         <body name="l_upper_arm">
           <inertial pos="0 0 -0.11" mass="0.35" diaginertia="0.0025 0.0025 0.0004"/>
@@ -117,7 +117,7 @@
             <geom class="sphere" pos="0 0 -0.16" size="0.04"/>
             <body name="l_hand" pos="0 0 -0.22">
               <inertial pos="0 0 -0.05" mass="0.2" diaginertia="0.0004 0.0004 0.0002"/>
-              <joint name="l_wrist_pitch" class="xm430" axis="0 -1 0" range="-1.3 1.3"/>
+              <joint name="l_wrist_pitch" class="xm430" axis="0 -1 0" range="-1.6 1.6"/>
               <joint name="l_wrist_roll" class="xm430" axis="0 0 1" range="-2.6 2.6"/>
               <geom class="visual" type="box" pos="0 0 -0.03" size="0.025 0.02 0.03"/>
               <geom class="visual" type="box" pos="0 0 -0.075" size="0.012 0.06 0.015" material="pad"/>
@@ -142,7 +142,7 @@
       <body name="r_shoulder" pos="0 -0.18 1.25">
         <inertial pos="0 0 0" mass="0.17" diaginertia="0.0002 0.0002 0.0002"/>
         <joint name="r_shoulder_pitch" class="xm540" axis="0 -1 0" range="-0.8 2.8"/>
-        <joint name="r_shoulder_roll" class="xm540" axis="-1 0 0" range="-0.25 1.6"/>
+        <joint name="r_shoulder_roll" class="xm540" axis="-1 0 0" range="-0.6 1.6"/>
         <geom class="visual" type="box" size="0.03 0.03 0.03"/>
         <body name="r_upper_arm">
           <inertial pos="0 0 -0.11" mass="0.35" diaginertia="0.0025 0.0025 0.0004"/>
@@ -163,7 +163,7 @@
             <geom class="sphere" pos="0 0 -0.16" size="0.04"/>
             <body name="r_hand" pos="0 0 -0.22">
               <inertial pos="0 0 -0.05" mass="0.15" diaginertia="0.0003 0.0003 0.0001"/>
-              <joint name="r_wrist_pitch" class="xm430" axis="0 -1 0" range="-1.3 1.3"/>
+              <joint name="r_wrist_pitch" class="xm430" axis="0 -1 0" range="-1.6 1.6"/>
               <joint name="r_wrist_roll" class="xm430" axis="0 0 -1" range="-2.6 2.6"/>
               <geom class="visual" type="box" pos="0 0 -0.06" size="0.015 0.033 0.05"/>
               <geom class="collision" type="capsule" fromto="0 0 -0.02 0 0 -0.09" size="0.035"/>
@@ -180,17 +180,17 @@
 
   <actuator>
     <position name="l_shoulder_pitch" joint="l_shoulder_pitch" class="xm540" ctrlrange="-0.8 2.8"/>
-    <position name="l_shoulder_roll" joint="l_shoulder_roll" class="xm540" ctrlrange="-0.25 1.6"/>
+    <position name="l_shoulder_roll" joint="l_shoulder_roll" class="xm540" ctrlrange="-0.6 1.6"/>
     <position name="l_shoulder_yaw" joint="l_shoulder_yaw" class="xm430" ctrlrange="-1.5 1.5"/>
     <position name="l_elbow" joint="l_elbow" class="xm430" ctrlrange="0 2.4"/>
-    <position name="l_wrist_pitch" joint="l_wrist_pitch" class="xm430" ctrlrange="-1.3 1.3"/>
+    <position name="l_wrist_pitch" joint="l_wrist_pitch" class="xm430" ctrlrange="-1.6 1.6"/>
     <position name="l_wrist_roll" joint="l_wrist_roll" class="xm430" ctrlrange="-2.6 2.6"/>
     <position name="l_clamp" joint="l_clamp" class="xl430" ctrlrange="0 0.6"/>
     <position name="r_shoulder_pitch" joint="r_shoulder_pitch" class="xm540" ctrlrange="-0.8 2.8"/>
-    <position name="r_shoulder_roll" joint="r_shoulder_roll" class="xm540" ctrlrange="-0.25 1.6"/>
+    <position name="r_shoulder_roll" joint="r_shoulder_roll" class="xm540" ctrlrange="-0.6 1.6"/>
     <position name="r_shoulder_yaw" joint="r_shoulder_yaw" class="xm430" ctrlrange="-1.5 1.5"/>
     <position name="r_elbow" joint="r_elbow" class="xm430" ctrlrange="0 2.4"/>
-    <position name="r_wrist_pitch" joint="r_wrist_pitch" class="xm430" ctrlrange="-1.3 1.3"/>
+    <position name="r_wrist_pitch" joint="r_wrist_pitch" class="xm430" ctrlrange="-1.6 1.6"/>
     <position name="r_wrist_roll" joint="r_wrist_roll" class="xm430" ctrlrange="-2.6 2.6"/>
   </actuator>
 
