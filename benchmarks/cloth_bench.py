@@ -143,12 +143,14 @@ def embree_pick(
 
 def time_steps(goal: AlignmentGoal, frames: list[Frame], repeats: int, res: int) -> dict:
     faces = np.asarray(goal.two_layer.faces)
-    ours, base, same_pixel, agree = [], [], 0, 0
+    ours, ours_cpu, base, same_pixel, agree = [], [], [], 0, 0
     for frame in frames:
         for _ in range(repeats):
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             pick = goal.pick(frame.vertices, frame.eye, frame.rotation)
             ours.append(time.perf_counter() - t0)
+            ours_cpu.append(time.thread_time() - c0)
         for _ in range(max(1, repeats // 2)):
             t0 = time.perf_counter()
             positions = goal.two_layer.update(frame.vertices)
@@ -166,6 +168,7 @@ def time_steps(goal: AlignmentGoal, frames: list[Frame], repeats: int, res: int)
     return {
         "ours_ms": 1e3 * float(np.median(ours)),
         "ours_p90_ms": 1e3 * float(np.percentile(ours, 90)),
+        "ours_cpu_ms": 1e3 * float(np.median(ours_cpu)),
         "embree_ms": 1e3 * float(np.median(base)),
         "agreement": agree / n,
         "same_pixel": same_pixel / n,
@@ -227,6 +230,7 @@ def main() -> None:
         r = time_steps(goal, frames, repeats, args.res)
         result[f"cubemap_median_ms_{label}"] = r["ours_ms"]
         result[f"cubemap_p90_ms_{label}"] = r["ours_p90_ms"]
+        result[f"cubemap_cpu_median_ms_{label}"] = r["ours_cpu_ms"]
         result[f"embree_median_ms_{label}"] = r["embree_ms"]
         result[f"speedup_vs_embree_{label}"] = r["embree_ms"] / r["ours_ms"]
         result[f"pick_agreement_{label}"] = r["agreement"]
@@ -234,7 +238,8 @@ def main() -> None:
         result[f"triangles_{label}"] = r["triangles"]
         print(
             f"{label}: {r['triangles']} two-layer triangles, {n_frames} frames: step median "
-            f"{r['ours_ms']:.3f} ms (p90 {r['ours_p90_ms']:.3f}), embree {r['embree_ms']:.3f} ms "
+            f"{r['ours_ms']:.3f} ms (p90 {r['ours_p90_ms']:.3f}, CPU {r['ours_cpu_ms']:.3f}), "
+            f"embree {r['embree_ms']:.3f} ms "
             f"(x{r['embree_ms'] / r['ours_ms']:.1f}); same pick {100 * r['agreement']:.1f} % "
             f"(same pixel {100 * r['same_pixel']:.1f} %)"
         )

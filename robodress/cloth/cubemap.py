@@ -199,7 +199,7 @@ def _assemble(hits: Hits, eye: NDArray[np.float64], rot: NDArray[np.float64], re
     out_d = np.full(size, np.inf)
     out_t = np.full(size, -1, dtype=np.int64)
     out_v[hits.pixel] = hits.value
-    out_d[hits.pixel] = hits.t * np.take(_ray_lengths(res), hits.pixel)
+    out_d[hits.pixel] = hits.t * (_ray_lengths(res)).take(hits.pixel)
     out_t[hits.pixel] = hits.tri
     shape = (6, res, res)
     return CubeMap(out_v.reshape(shape), out_d.reshape(shape), out_t.reshape(shape), eye, rot)

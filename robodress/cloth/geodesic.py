@@ -23,10 +23,10 @@ import numpy as np
 import potpourri3d as pp3d
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from robodress.cloth.garment import Garment
-from robodress.cloth.mesh_ops import edge_keys, face_components, loop_edges, unique_edges
+from robodress.cloth.mesh_ops import face_components, unique_edges
 from robodress.cloth.two_layer import STRIP, TwoLayerMesh, layer_id
 from robodress.errors import ConfigError
 
@@ -74,7 +74,7 @@ def mesh_distance(
     elif method == "heat":
         solver = pp3d.MeshHeatMethodDistanceSolver(v, f)
         dist = np.asarray(solver.compute_distance_multisource(src.tolist()), dtype=np.float64)
-        dist -= dist[src].min()
+        dist = _unreachable_to_inf(f, src, dist - dist[src].min())
     else:
         edges, _ = unique_edges(f, len(v))
         if method == "dijkstra":
@@ -86,7 +86,9 @@ def mesh_distance(
         if method == "bfs":
             length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1).mean()
             dist = dist * length
-    return _unreachable_to_inf(f, src, dist)
+    dist = np.asarray(dist, dtype=np.float64)
+    dist[~np.isfinite(dist)] = np.inf  # fast marching and Dijkstra leave unreached at inf
+    return dist
 
 
 def one_sided_distance(
@@ -179,16 +181,26 @@ def feature_distance(
 
 
 def _far_side(garment: Garment, feature: str, toward: str) -> NDArray[np.int64]:
-    """Single-layer faces touching ``feature``'s loop on the side away from ``toward``."""
+    """Single-layer faces touching ``feature``'s loop on the side away from ``toward``.
+
+    The loop's vertices are removed from the vertex graph; the faces touching the loop
+    whose other corners fall in a component holding ``toward`` are on the near side.
+    """
     loop = garment.feature(feature).loop
     target = garment.feature(toward).loop
     n = garment.n_vertices
-    labels = face_components(garment.faces, n, edge_keys(loop_edges(loop), n))
-    touching = np.isin(garment.faces, loop).any(axis=1)
-    near_target = np.isin(garment.faces, np.setdiff1d(target, loop)).any(axis=1)
-    near = np.unique(labels[near_target])
-    far = np.flatnonzero(touching & ~np.isin(labels, near))
-    if len(near) == 0 or len(far) == 0:
+    on_loop = np.zeros(n, dtype=bool)
+    on_loop[loop] = True
+    edges = garment.edges[~on_loop[garment.edges].any(axis=1)]
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    near_labels = np.zeros(label.max() + 1, dtype=bool)
+    near_labels[label[target[~on_loop[target]]]] = True
+    corners = garment.faces
+    touching = on_loop[corners].any(axis=1)
+    near = (near_labels[label[corners]] & ~on_loop[corners]).any(axis=1)
+    far = np.flatnonzero(touching & ~near & ~on_loop[corners].all(axis=1))
+    if not near_labels.any() or len(far) == 0:
         raise ConfigError(
             None,
             f"features.{feature}",
@@ -200,7 +212,7 @@ def _far_side(garment: Garment, feature: str, toward: str) -> NDArray[np.int64]:
 def _unreachable_to_inf(
     f: NDArray[np.int64], src: NDArray[np.int64], dist: NDArray[np.float64]
 ) -> NDArray[np.float64]:
-    """+inf on vertices of mesh components that hold no source."""
+    """+inf on vertices of mesh components that hold no source (the heat method fills them)."""
     dist = np.array(dist, dtype=np.float64)
     labels = face_components(f, len(dist), np.empty(0, dtype=np.int64))
     vertex_label = np.full(len(dist), -1)

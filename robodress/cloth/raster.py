@@ -92,18 +92,18 @@ def rasterise(
     fc = (p - eye) @ (rot @ _BASES18)  # (n, 18): each face's (forward, right, up)
     e, nq0, f0, f1, f2 = _edge_planes(fc, f, cull, opaque)
     tri, face, u0, u1, v0, v1 = _boxes(fc, f0, f1, f2, nq0 < 0.0, res)
-    coef = np.take(e.reshape(-1), (_ROW9[face] * len(f) + tri[:, None]).T)  # (9, c)
+    coef = e.reshape(-1).take((_ROW9[face] * len(f) + tri[:, None]).T)  # (9, c)
     coef *= _SIGN9[face].T
     combo, v, u_lo, u_hi = _row_spans(coef, v0, v1, u0, u1, res)
 
     # per candidate, sum(lambda) / nq0 = 1 / t and sum(vals_k lambda_k) are linear in x, y
-    inv_nq0 = 1.0 / np.take(nq0, tri)
+    inv_nq0 = 1.0 / nq0.take(tri)
     s = [(coef[j] + coef[3 + j] + coef[6 + j]) for j in range(3)]
     w = [sj * inv_nq0 for sj in s]
-    corner = [np.take(vals, np.take(fk, tri)) for fk in (f0, f1, f2)]
+    corner = [vals.take(fk.take(tri)) for fk in (f0, f1, f2)]
     bad = ~(np.isfinite(corner[0]) & np.isfinite(corner[1]) & np.isfinite(corner[2]))
     if opaque is not None:
-        bad |= np.take(opaque, tri)
+        bad |= opaque.take(tri)
     corner = [np.where(bad, 0.0, ck) for ck in corner]
     num = [
         corner[0] * coef[j] + corner[1] * coef[3 + j] + corner[2] * coef[6 + j] for j in range(3)
@@ -115,26 +115,26 @@ def rasterise(
     entry = np.repeat(np.arange(len(count)), count)
     u = np.arange(total) - np.repeat(np.cumsum(count) - count - u_lo, count)
     centres = pixel_centres(res)
-    yv = np.take(centres, v)
-    row_w = np.take(w[0], combo) + np.take(w[2], combo) * yv
-    xu = np.take(centres, u)
-    depth_key = np.take(row_w, entry) + np.take(np.take(w[1], combo), entry) * xu
-    pixel = np.take((np.take(face, combo) * res + v) * res, entry) + u
+    yv = centres.take(v)
+    row_w = w[0].take(combo) + w[2].take(combo) * yv
+    xu = centres.take(u)
+    depth_key = row_w.take(entry) + (w[1].take(combo)).take(entry) * xu
+    pixel = ((face.take(combo) * res + v) * res).take(entry) + u
 
     # z-buffer on the largest 1 / t (the nearest hit); ties go to the highest pair index
     key = (depth_key.astype(np.float32).view(np.int32).astype(np.int64) << 32) | np.arange(total)
     zbuf = np.full(6 * res * res, _NO_HIT)
     np.maximum.at(zbuf, pixel, key)
-    covered = np.flatnonzero(zbuf != _NO_HIT)
-    win = np.take(zbuf, covered) & 0xFFFFFFFF
-    win_entry = np.take(entry, win)
-    c = np.take(combo, win_entry)
-    x, y = np.take(xu, win), np.take(yv, win_entry)
-    s_win = np.take(s[0], c) + np.take(s[1], c) * x + np.take(s[2], c) * y
-    value = (np.take(num[0], c) + np.take(num[1], c) * x + np.take(num[2], c) * y) / s_win
-    value[np.take(bad, c)] = np.inf
-    win_tri = np.take(tri, c)
-    return Hits(covered, win_tri, value, np.take(nq0, win_tri) / s_win)
+    covered = _nz(zbuf != _NO_HIT)
+    win = zbuf.take(covered) & 0xFFFFFFFF
+    win_entry = entry.take(win)
+    c = combo.take(win_entry)
+    x, y = xu.take(win), yv.take(win_entry)
+    s_win = s[0].take(c) + s[1].take(c) * x + s[2].take(c) * y
+    value = (num[0].take(c) + num[1].take(c) * x + num[2].take(c) * y) / s_win
+    value[bad.take(c)] = np.inf
+    win_tri = tri.take(c)
+    return Hits(covered, win_tri, value, nq0.take(win_tri) / s_win)
 
 
 def _edge_planes(
@@ -150,9 +150,9 @@ def _edge_planes(
     """
     x, y, z = (np.ascontiguousarray(fc[:, k]) for k in range(3))  # face +x = effector axes
     f0, f1, f2 = (np.ascontiguousarray(f[:, k]) for k in range(3))
-    x0, y0, z0 = np.take(x, f0), np.take(y, f0), np.take(z, f0)
-    x1, y1, z1 = np.take(x, f1), np.take(y, f1), np.take(z, f1)
-    x2, y2, z2 = np.take(x, f2), np.take(y, f2), np.take(z, f2)
+    x0, y0, z0 = x.take(f0), y.take(f0), z.take(f0)
+    x1, y1, z1 = x.take(f1), y.take(f1), z.take(f1)
+    x2, y2, z2 = x.take(f2), y.take(f2), z.take(f2)
     e = np.empty((9, len(f)))
     pairs = ((x1, y1, z1, x2, y2, z2), (x2, y2, z2, x0, y0, z0), (x0, y0, z0, x1, y1, z1))
     for k, (ax, ay, az, bx, by, bz) in enumerate(pairs):
@@ -186,31 +186,33 @@ def _boxes(
         tri, face, u0, u1, v0, v1: Candidates and inclusive pixel ranges. Shape (c,).
     """
     vface = np.argmax(fc[:, 0::3], axis=1)  # the face whose forward axis is largest
-    own = np.take(fc.reshape(-1), (np.arange(len(fc)) * 18 + vface * 3)[:, None] + _FRU)
+    own = fc.reshape(-1).take((np.arange(len(fc)) * 18 + vface * 3)[:, None] + _FRU)
     img = own[:, 1:] / np.maximum(own[:, :1], 1e-300)  # (n, 2) image coordinates, own face
-    tf0, tf1, tf2 = np.take(vface, f0), np.take(vface, f1), np.take(vface, f2)
+    tf0, tf1, tf2 = vface.take(f0), vface.take(f1), vface.take(f2)
     whole = (tf0 == tf1) & (tf1 == tf2)
 
-    t_in = np.flatnonzero(facing & whole)
-    a, b, c = (np.take(img, np.take(fk, t_in), axis=0) for fk in (f0, f1, f2))
+    t_in = _nz(facing & whole)
+    a, b, c = (img.take(fk.take(t_in), axis=0) for fk in (f0, f1, f2))
     lo = np.minimum(np.minimum(a, b), c).T  # (2, c): x, y
     hi = np.maximum(np.maximum(a, b), c).T
-    tri, face = t_in, np.take(tf0, t_in)
+    tri, face = t_in, tf0.take(t_in)
 
-    t_st = np.flatnonzero(facing & ~whole)
+    t_st = _nz(facing & ~whole)
     if len(t_st):
-        corners = np.stack([np.take(fc, np.take(fk, t_st), axis=0) for fk in (f0, f1, f2)])
-        s_lo, s_hi = _clipped_boxes(corners)
-        tri = np.concatenate([tri, np.repeat(t_st, 6)])
-        face = np.concatenate([face, np.tile(np.arange(6), len(t_st))])
+        corners = np.stack([fc.take(fk.take(t_st), axis=0) for fk in (f0, f1, f2)])
+        corners = corners.reshape(3, -1, 3)  # (corner, 6 s, forward/right/up)
+        seen = _nz((corners[:, :, 0] > _EPS_Z).any(axis=0))  # some corner in front
+        s_lo, s_hi = _clipped_boxes(corners.take(seen, axis=1))
+        tri = np.concatenate([tri, t_st.take(seen // 6)])
+        face = np.concatenate([face, seen % 6])
         lo, hi = np.concatenate([lo, s_lo], axis=1), np.concatenate([hi, s_hi], axis=1)
 
     first, last = _pixel_range(lo, hi, res)
     np.maximum(first, 0, out=first)
     np.minimum(last, res - 1, out=last)
-    keep = np.flatnonzero((last[0] >= first[0]) & (last[1] >= first[1]))
-    tri, face = np.take(tri, keep), np.take(face, keep)
-    first, last = np.take(first, keep, axis=1), np.take(last, keep, axis=1)
+    keep = _nz((last[0] >= first[0]) & (last[1] >= first[1]))
+    tri, face = tri.take(keep), face.take(keep)
+    first, last = first.take(keep, axis=1), last.take(keep, axis=1)
     return tri, face, first[0], last[0], first[1], last[1]
 
 
@@ -223,17 +225,16 @@ def _pixel_range(lo: FloatArray, hi: FloatArray, res: int) -> tuple[IntArray, In
 
 
 def _clipped_boxes(corners: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Image-plane boxes of triangles on every face, clipped just in front of the eye.
+    """Image-plane boxes of (triangle, face) pairs, clipped just in front of the eye.
 
     Args:
-        corners: Per corner, the triangles' coordinates on all faces (forward, right,
-            up of face 0, then face 1, ...). Shape (3, s, 18).
+        corners: Each pair's corners in the face's (forward, right, up). Shape (3, c, 3).
 
     Returns:
-        lo, hi: Box bounds (x row, y row), +-inf where no part is in front; column
-        ``6 i + face`` for triangle i. Shape (2, 6 s) each.
+        lo, hi: Box bounds (x row, y row), +-inf where no part is in front.
+        Shape (2, c) each.
     """
-    c = np.ascontiguousarray(corners.reshape(3, -1, 3).transpose(2, 0, 1))  # (coord, corner, 6 s)
+    c = np.ascontiguousarray(corners.transpose(2, 0, 1))  # (coordinate, corner, pair)
     z, xy = c[0], c[1:]
     zn, xyn = z[[1, 2, 0]], xy[:, [1, 2, 0]]
     front = z > _EPS_Z
@@ -261,8 +262,8 @@ def _row_spans(
     rows = v1 - v0 + 1
     combo = np.repeat(np.arange(len(rows)), rows)
     v = np.arange(int(rows.sum())) - np.repeat(np.cumsum(rows) - rows - v0, rows)
-    y = np.take(pixel_centres(res), v)
-    cc = np.take(coef, combo, axis=1)  # (9, r)
+    y = pixel_centres(res).take(v)
+    cc = coef.take(combo, axis=1)  # (9, r)
     b = cc[1::3]
     rest = cc[0::3] + cc[2::3] * y
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -271,6 +272,11 @@ def _row_spans(
     hi = np.where(b > 0.0, bound, np.inf).min(axis=0)
     lo[((b == 0.0) & (rest > 0.0)).any(axis=0)] = np.inf
     first, last = _pixel_range(lo, hi, res)
-    u_lo = np.maximum(first, np.take(u0, combo))
-    u_hi = np.minimum(last, np.take(u1, combo))
+    u_lo = np.maximum(first, u0.take(combo))
+    u_hi = np.minimum(last, u1.take(combo))
     return combo, v, u_lo, u_hi
+
+
+def _nz(mask: NDArray[np.bool_]) -> IntArray:
+    """Indices of True entries of a 1-D mask (np.flatnonzero without its wrappers)."""
+    return mask.nonzero()[0]
