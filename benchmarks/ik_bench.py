@@ -19,6 +19,11 @@ Baselines, in the same run on the same targets:
   the targets where the speed bound is not active (its velocity limit applies per
   step, not relative to q_n).
 
+Times are wall-clock per call (the whole ``IKSolver.solve``: validation, packing,
+SQP, MuJoCo re-check) with the garbage collector paused; CPU time per call is
+reported too, since on a shared 2-core machine the wall-clock tail also holds
+scheduler preemptions (about 4 ms each).
+
 Usage: python benchmarks/ik_bench.py [--quick] [--json] [--n N] [--seed S]
 """
 
@@ -109,13 +114,19 @@ def speed_bound_active(rig, q, req) -> bool:  # noqa: ANN001
     return bool((on_lo | on_hi).any())
 
 
+CPU_MS: list[float] = []  # CPU time of the last timed() calls (excludes preemption)
+
+
 def timed(fn, *args):  # noqa: ANN001, ANN201
-    """Call ``fn`` with the garbage collector paused; returns (result, milliseconds)."""
+    """Call ``fn`` with the garbage collector paused; returns (result, wall milliseconds)."""
     gc.disable()
     try:
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         out = fn(*args)
-        return out, (time.perf_counter() - t0) * 1e3
+        wall = (time.perf_counter() - t0) * 1e3
+        CPU_MS.append((time.thread_time() - c0) * 1e3)
+        return out, wall
     finally:
         gc.enable()
 
@@ -124,11 +135,12 @@ def run_ours(solver, requests):  # noqa: ANN001, ANN201
     for req in requests[:5]:  # warm-up (first calls allocate)
         solver.solve(req)
     results, times = [], []
+    CPU_MS.clear()
     for req in requests:
         res, ms = timed(solver.solve, req)
         results.append(res)
         times.append(ms)
-    return results, np.array(times)
+    return results, np.array(times), np.array(CPU_MS)
 
 
 def run_ipopt(solver, requests):  # noqa: ANN001, ANN201
@@ -215,7 +227,7 @@ def main() -> None:
     checker = tick.checker
     ticks = make_tick_targets(rig, checker, kin, rng, n_tick)
     reqs = [r for r, _ in ticks]
-    results, t_ours = run_ours(tick, reqs)
+    results, t_ours, cpu_ours = run_ours(tick, reqs)
     viol = max(violation(rig, checker, r.q, q) for r, q in zip(results, reqs))
     n_bad = sum(breaks_tolerance(rig, checker, r.q, q) for r, q in zip(results, reqs))
     reached = np.array([r.reached for r in results])
@@ -238,7 +250,7 @@ def main() -> None:
 
     key_solver = IKSolver(rig, ["r_hand"], ARM)
     keys = make_keyframe_targets(rig, key_solver.checker, kin, rng, n_key)
-    key_results, t_key = run_ours(key_solver, keys)
+    key_results, t_key, cpu_key = run_ours(key_solver, keys)
     key_viol = max(violation(rig, key_solver.checker, r.q, q) for r, q in zip(key_results, keys))
     n_bad += sum(
         breaks_tolerance(rig, key_solver.checker, r.q, q) for r, q in zip(key_results, keys)
@@ -252,7 +264,7 @@ def main() -> None:
             rig, ["r_hand"], ARM, IKTerms(orientation_weight=1.0), IKSettings(jit=True)
         )
         jit["jit_build_s"] = time.perf_counter() - t0
-        _, t_jit = run_ours(tick_jit, reqs)
+        _, t_jit, _ = run_ours(tick_jit, reqs)
         jit["tick_jit_median_ms"] = float(np.median(t_jit))
         jit["tick_jit_p99_ms"] = float(np.percentile(t_jit, 99))
 
@@ -260,12 +272,16 @@ def main() -> None:
         "tick_targets": len(reqs),
         "tick_median_ms": float(np.median(t_ours)),
         "tick_p99_ms": float(np.percentile(t_ours, 99)),
+        "tick_max_ms": float(np.max(t_ours)),
+        "tick_cpu_median_ms": float(np.median(cpu_ours)),
+        "tick_cpu_p99_ms": float(np.percentile(cpu_ours, 99)),
         "tick_reached": float(reached.mean()),
         "tick_iterations_median": float(np.median(its)),
         "speed_bound_active_fraction": float(active.mean()),
         "keyframe_targets": len(keys),
         "keyframe_median_ms": float(np.median(t_key)),
         "keyframe_p99_ms": float(np.percentile(t_key, 99)),
+        "keyframe_cpu_median_ms": float(np.median(cpu_key)),
         "keyframe_reached": float(key_reached.mean()),
         "max_violation": float(max(viol, key_viol)),
         "answers_beyond_tolerance": int(n_bad),

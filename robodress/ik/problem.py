@@ -181,6 +181,10 @@ class IKProblem:
         self.residuals = self._residuals(ex, body_mask)
         self.gap = self._gaps(ex)
         anchor = self.residuals.get("anchor", ca.SX(0, 1))
+        if self.anchored:
+            body = int(rig.mj_model.site_bodyid[site_id(rig, terms.anchor_site)])
+            if not body_mask[body]:  # no active joint moves it: nothing to constrain
+                anchor = ca.SX(0, 1)
         self.anchor = anchor
 
         lay = self.layout

@@ -135,8 +135,12 @@ def test_two_effectors_reach_their_targets_together(rig, kin):
     solver = IKSolver(rig, ["r_hand", "l_clamp"])
     assert set(solver.active) == set(LEFT_ARM + RIGHT_ARM)
     rng = np.random.default_rng(3)
-    for _ in range(10):
+    done = 0
+    while done < 10:
         q_n, q_true = free_pose(rig, kin, rng), free_pose(rig, kin, rng)
+        if min(solver.checker.clearances(q, None).min() for q in (q_n, q_true)) < 0.005:
+            continue  # the left arm must be clear too
+        done += 1
         targets = np.array([kin.site_pose(q_true, s).p_world for s in ("r_hand", "l_clamp")])
         res = solver.solve(IKRequest(targets=targets, q_n=q_n))
         assert res.reached, res.reason
