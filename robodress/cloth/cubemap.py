@@ -156,6 +156,55 @@ def render_cubemap(
     Returns:
         The rendered :class:`CubeMap`.
     """
+    hits, eye, rot = _render(
+        positions, faces, values, eye, rotation, res, occluders, cull_back_faces
+    )
+    return _assemble(hits, eye, rot, res)
+
+
+def pick_goal(
+    positions: ArrayLike,
+    faces: ArrayLike,
+    values: ArrayLike,
+    eye: ArrayLike,
+    rotation: ArrayLike,
+    res: int = 32,
+    occluders: ArrayLike | None = None,
+    cull_back_faces: bool = True,
+) -> GoalPick | None:
+    """The visible point of smallest value, as :func:`render_cubemap` then :meth:`CubeMap.pick`.
+
+    Same arguments as :func:`render_cubemap`; skips building the images.
+
+    Returns:
+        The pick, or None if no cloth is visible.
+    """
+    hits, eye, rot = _render(
+        positions, faces, values, eye, rotation, res, occluders, cull_back_faces
+    )
+    if len(hits.value) == 0:
+        return None
+    best = int(np.argmin(hits.value))  # hits are in pixel order: ties go to the first pixel
+    value = float(hits.value[best])
+    if not np.isfinite(value):
+        return None
+    pixel = int(hits.pixel[best])
+    face, v, u = pixel // (res * res), (pixel // res) % res, pixel % res
+    direction = pixel_direction(rot, res, face, u, v)
+    depth = float(hits.t[best]) * float(_ray_lengths(res)[pixel])
+    return GoalPick(direction, eye + depth * direction, value, face, (u, v))
+
+
+def _render(
+    positions: ArrayLike,
+    faces: ArrayLike,
+    values: ArrayLike,
+    eye: ArrayLike,
+    rotation: ArrayLike,
+    res: int,
+    occluders: ArrayLike | None,
+    cull_back_faces: bool,
+) -> tuple[Hits, NDArray[np.float64], NDArray[np.float64]]:
     p = np.asarray(positions, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     vals = np.asarray(values, dtype=np.float64)
@@ -170,27 +219,7 @@ def render_cubemap(
         vals = np.concatenate([vals, np.zeros(occ.shape[0] * 3)])
         f = np.concatenate([f, base + np.arange(occ.shape[0] * 3).reshape(-1, 3)])
         flag = np.arange(len(f)) >= n_mesh
-    hits = rasterise(p, f, vals, eye, rot, res, cull_back_faces, flag)
-    return _assemble(hits, eye, rot, res)
-
-
-def pick_goal(
-    positions: ArrayLike,
-    faces: ArrayLike,
-    values: ArrayLike,
-    eye: ArrayLike,
-    rotation: ArrayLike,
-    res: int = 32,
-    occluders: ArrayLike | None = None,
-    cull_back_faces: bool = True,
-) -> GoalPick | None:
-    """The visible point of smallest value: :func:`render_cubemap` then :meth:`CubeMap.pick`.
-
-    Returns:
-        The pick, or None if no cloth is visible.
-    """
-    cube = render_cubemap(positions, faces, values, eye, rotation, res, occluders, cull_back_faces)
-    return cube.pick()
+    return rasterise(p, f, vals, eye, rot, res, cull_back_faces, flag), eye, rot
 
 
 def _assemble(hits: Hits, eye: NDArray[np.float64], rot: NDArray[np.float64], res: int) -> CubeMap:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robodress.cloth.cubemap import CubeMap, GoalPick, render_cubemap
+from robodress.cloth.cubemap import CubeMap, GoalPick, pick_goal, render_cubemap
 from robodress.cloth.garment import Garment
 from robodress.cloth.geodesic import Method, feature_distance
 from robodress.cloth.two_layer import DEFAULT_OFFSET, TwoLayerMesh
@@ -82,4 +82,12 @@ class AlignmentGoal:
         occluders: ArrayLike | None = None,
     ) -> GoalPick | None:
         """The intermediate goal, or None when no cloth is visible. Args as :meth:`render`."""
-        return self.render(vertices, eye, rotation, occluders).pick()
+        return pick_goal(
+            self.two_layer.update(vertices),
+            self.two_layer.faces,
+            self.distance,
+            eye,
+            rotation,
+            self.res,
+            occluders,
+        )

@@ -39,7 +39,7 @@ _SIGN = FACE_BASES.sum(axis=2)  # (6, 3)
 _BASES18 = FACE_BASES.reshape(18, 3).T  # (3, 18): effector frame -> all faces' coordinates
 _SIGN9 = np.tile(_SIGN, (1, 3))  # (6, 9): sign of (forward, right, up), for each edge k
 _ROW9 = (np.arange(3)[None, :, None] * 3 + _AXIS[:, None, :]).reshape(6, 9)  # row of e
-_FRU = np.arange(3)[None, :]  # forward, right, up offsets within a face's 3 columns
+_FRU = np.arange(3)[:, None]  # forward, right, up offsets within a face's 3 rows
 _EPS_Z = 1e-7  # [m] straddling triangles are clipped this far in front of a face's eye
 _NO_HIT = np.iinfo(np.int64).min
 
@@ -89,7 +89,7 @@ def rasterise(
         cull: Skip triangles facing away from the eye.
         opaque: Triangles that read +inf and are never culled (occluders). Shape (m,).
     """
-    fc = (p - eye) @ (rot @ _BASES18)  # (n, 18): each face's (forward, right, up)
+    fc = (rot @ _BASES18).T @ (p - eye).T  # (18, n): each face's (forward, right, up)
     e, nq0, f0, f1, f2 = _edge_planes(fc, f, cull, opaque)
     tri, face, u0, u1, v0, v1 = _boxes(fc, f0, f1, f2, nq0 < 0.0, res)
     coef = e.reshape(-1).take((_ROW9[face] * len(f) + tri[:, None]).T)  # (9, c)
@@ -148,8 +148,8 @@ def _edge_planes(
     Back faces kept (``cull=False``) and occluders seen from behind are flipped so
     that a hit always has every lambda <= 0.
     """
-    x, y, z = (np.ascontiguousarray(fc[:, k]) for k in range(3))  # face +x = effector axes
-    f0, f1, f2 = (np.ascontiguousarray(f[:, k]) for k in range(3))
+    x, y, z = fc[0], fc[1], fc[2]  # face +x: forward, right, up are the effector axes
+    f0, f1, f2 = np.ascontiguousarray(f.T)
     x0, y0, z0 = x.take(f0), y.take(f0), z.take(f0)
     x1, y1, z1 = x.take(f1), y.take(f1), z.take(f1)
     x2, y2, z2 = x.take(f2), y.take(f2), z.take(f2)
@@ -185,26 +185,27 @@ def _boxes(
     Returns:
         tri, face, u0, u1, v0, v1: Candidates and inclusive pixel ranges. Shape (c,).
     """
-    vface = np.argmax(fc[:, 0::3], axis=1)  # the face whose forward axis is largest
-    own = fc.reshape(-1).take((np.arange(len(fc)) * 18 + vface * 3)[:, None] + _FRU)
-    img = own[:, 1:] / np.maximum(own[:, :1], 1e-300)  # (n, 2) image coordinates, own face
+    n = fc.shape[1]
+    vface = fc[0::3].argmax(axis=0)  # the face whose forward axis is largest
+    own = fc.reshape(-1).take((vface * 3 + _FRU) * n + np.arange(n))  # (3, n)
+    img = own[1:] / np.maximum(own[0], 1e-300)  # (2, n) image coordinates on the own face
     tf0, tf1, tf2 = vface.take(f0), vface.take(f1), vface.take(f2)
     whole = (tf0 == tf1) & (tf1 == tf2)
 
     t_in = _nz(facing & whole)
-    a, b, c = (img.take(fk.take(t_in), axis=0) for fk in (f0, f1, f2))
-    lo = np.minimum(np.minimum(a, b), c).T  # (2, c): x, y
-    hi = np.maximum(np.maximum(a, b), c).T
+    a, b, c = (img.take(fk.take(t_in), axis=1) for fk in (f0, f1, f2))
+    lo = np.minimum(np.minimum(a, b), c)  # (2, c): x, y
+    hi = np.maximum(np.maximum(a, b), c)
     tri, face = t_in, tf0.take(t_in)
 
     t_st = _nz(facing & ~whole)
     if len(t_st):
-        corners = np.stack([fc.take(fk.take(t_st), axis=0) for fk in (f0, f1, f2)])
-        corners = corners.reshape(3, -1, 3)  # (corner, 6 s, forward/right/up)
-        seen = _nz((corners[:, :, 0] > _EPS_Z).any(axis=0))  # some corner in front
-        s_lo, s_hi = _clipped_boxes(corners.take(seen, axis=1))
-        tri = np.concatenate([tri, t_st.take(seen // 6)])
-        face = np.concatenate([face, seen % 6])
+        corners = np.stack([fc.take(fk.take(t_st), axis=1) for fk in (f0, f1, f2)])
+        corners = corners.reshape(3, 6, 3, -1).transpose(2, 0, 1, 3).reshape(3, 3, -1)
+        seen = _nz((corners[0] > _EPS_Z).any(axis=0))  # (face, triangle) with a corner ahead
+        s_lo, s_hi = _clipped_boxes(corners.take(seen, axis=2))
+        tri = np.concatenate([tri, t_st.take(seen % len(t_st))])
+        face = np.concatenate([face, seen // len(t_st)])
         lo, hi = np.concatenate([lo, s_lo], axis=1), np.concatenate([hi, s_hi], axis=1)
 
     first, last = _pixel_range(lo, hi, res)
@@ -228,14 +229,13 @@ def _clipped_boxes(corners: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Image-plane boxes of (triangle, face) pairs, clipped just in front of the eye.
 
     Args:
-        corners: Each pair's corners in the face's (forward, right, up). Shape (3, c, 3).
+        corners: Each pair's (forward, right, up) at each corner. Shape (3, 3, c).
 
     Returns:
         lo, hi: Box bounds (x row, y row), +-inf where no part is in front.
         Shape (2, c) each.
     """
-    c = np.ascontiguousarray(corners.transpose(2, 0, 1))  # (coordinate, corner, pair)
-    z, xy = c[0], c[1:]
+    z, xy = corners[0], corners[1:]
     zn, xyn = z[[1, 2, 0]], xy[:, [1, 2, 0]]
     front = z > _EPS_Z
     cross = front != (zn > _EPS_Z)

@@ -53,7 +53,7 @@ class TwoLayerMesh:
     face_layer: NDArray[np.int8] = field(repr=False)
     offset: float
     rest_positions: NDArray[np.float64] = field(repr=False)
-    _single_faces: NDArray[np.int64] = field(repr=False)
+    _single_faces: NDArray[np.int64] = field(repr=False)  # (3, m) corner columns
     _corner_to_vertex: sp.csr_matrix = field(repr=False)
     cache: dict[object, NDArray[np.float64]] = field(default_factory=dict, repr=False)
 
@@ -107,7 +107,7 @@ class TwoLayerMesh:
             face_layer=face_layer,
             offset=float(offset),
             rest_positions=np.empty((0, 3)),
-            _single_faces=f.copy(),
+            _single_faces=np.ascontiguousarray(f.T),
             _corner_to_vertex=corner,
         )
         object.__setattr__(mesh, "rest_positions", mesh.update(v))
@@ -130,10 +130,10 @@ class TwoLayerMesh:
             Outer then inner positions [m]. Shape (2n, 3).
         """
         v = np.asarray(vertices, dtype=np.float64)
-        f = self._single_faces
-        v0 = np.take(v, f[:, 0], axis=0)
-        e1 = np.take(v, f[:, 1], axis=0) - v0
-        e2 = np.take(v, f[:, 2], axis=0) - v0
+        f0, f1, f2 = self._single_faces
+        v0 = v.take(f0, axis=0)
+        e1 = v.take(f1, axis=0) - v0
+        e2 = v.take(f2, axis=0) - v0
         fn = np.empty_like(e1)
         fn[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
         fn[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]

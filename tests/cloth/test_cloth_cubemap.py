@@ -111,3 +111,16 @@ def test_alignment_goal_from_outside_and_inside_the_opening():
     inside = goal.pick(g.vertices, [0.0, 0.0, -0.03], rot)
     assert inside is not None and inside.value < 0.02
     assert inside.point[2] == pytest.approx(-0.09, abs=0.015)
+
+
+def test_pick_goal_equals_cubemap_pick(tube):
+    g, tl = tube
+    rng = np.random.default_rng(7)
+    values = rng.uniform(0.0, 1.0, len(tl.rest_positions))
+    for seed in range(5):
+        eye = rng.normal(scale=0.03, size=3) + [0.0, 0.0, rng.uniform(-0.3, 0.2)]
+        rot = Rotation.random(random_state=seed).as_matrix()
+        fast = pick_goal(tl.rest_positions, tl.faces, values, eye, rot)
+        full = render_cubemap(tl.rest_positions, tl.faces, values, eye, rot).pick()
+        assert (fast.face, fast.pixel, fast.value) == (full.face, full.pixel, full.value)
+        np.testing.assert_allclose(fast.point, full.point, atol=1e-12)
