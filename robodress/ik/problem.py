@@ -19,7 +19,7 @@ import casadi as ca
 import mujoco
 import numpy as np
 
-from robodress.errors import IKError, UnknownNameError
+from robodress.errors import DependencyError, IKError, UnknownNameError
 from robodress.ik.terms import IKTerms
 from robodress.model.casadi_fk import forward_expressions
 from robodress.model.rig import RigModel
@@ -182,7 +182,7 @@ class IKProblem:
         self.gap = self._gaps(ex)
         anchor = self.residuals.get("anchor", ca.SX(0, 1))
         if self.anchored:
-            body = int(rig.mj_model.site_bodyid[site_id(rig, terms.anchor_site)])
+            body = int(rig.mj_model.site_bodyid[site_id(rig, str(terms.anchor_site))])
             if not body_mask[body]:  # no active joint moves it: nothing to constrain
                 anchor = ca.SX(0, 1)
         self.anchor = anchor
@@ -216,10 +216,16 @@ class IKProblem:
             "cost", "grad", "hess", "errors", "violation", "gap", "J_gap",
             "anchor", "J_anchor", "eq", "J_eq",
         ]  # fmt: skip
-        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} if jit else {}
-        self.function = ca.Function(
-            "ik_qp_data", [self.x, self.P], [ca.densify(o) for o in outs], opts
-        )
+        opts: dict = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}}
+        opts = opts if jit else {}
+        try:
+            self.function = ca.Function(
+                "ik_qp_data", [self.x, self.P], [ca.densify(o) for o in outs], opts
+            )
+        except RuntimeError as exc:  # CasADi reports a failed JIT compile as RuntimeError
+            raise DependencyError(
+                f"IKSettings(jit=True) needs a working C compiler (cc): {exc}"
+            ) from None
 
     def default_weights(self) -> np.ndarray:
         """The cost factors of :attr:`residual_names` from the terms, shape (n_res,).
@@ -256,7 +262,8 @@ class IKProblem:
             out["stretch"] = ca.vertcat(*[ex.body_R[b] @ ca.DM(axis) - d_s for b, axis in axes])
             self.stretch_bodies = [rig.mj_model.body(b).name for b, _ in axes]
         if terms.anchor_site is not None:
-            out["anchor"] = ex.site_position(site_id(rig, terms.anchor_site)) - P[lay.anchor]
+            anchor_id = site_id(rig, str(terms.anchor_site))
+            out["anchor"] = ex.site_position(anchor_id) - P[lay.anchor]
         return out
 
     def _gaps(self, ex) -> ca.SX:  # noqa: ANN001 - KinematicExpressions
@@ -318,17 +325,18 @@ class Linearizer:
         self.x = np.zeros(f.nnz_in(0))
         self.P = np.zeros(f.nnz_in(1))
         self._flat = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
-        self.out = {name: flat for name, flat in zip(problem.out_names, self._flat)}
+        self.out: dict[str, np.ndarray] = dict(zip(problem.out_names, self._flat))
         self.out["hess"] = self.out["hess"].reshape(f.size_out(2), order="F")
         ng, na = problem.n_gaps, f.nnz_in(0)
         self.out["J_gap"] = self.out["J_gap"].reshape(ng, na)
         self.out["J_eq"] = self.out["J_eq"].reshape(-1, na)
         self.out["J_anchor"] = self.out["J_anchor"].reshape(-1, na)
         self._buf, self._eval = f.buffer()
-        self._buf.set_arg(0, memoryview(self.x))
-        self._buf.set_arg(1, memoryview(self.P))
+        # The buffers keep pointers into these arrays: they are never reallocated.
+        self._buf.set_arg(0, memoryview(self.x))  # type: ignore[call-arg, arg-type]
+        self._buf.set_arg(1, memoryview(self.P))  # type: ignore[call-arg, arg-type]
         for i, flat in enumerate(self._flat):
-            self._buf.set_res(i, memoryview(flat))
+            self._buf.set_res(i, memoryview(flat))  # type: ignore[call-arg, arg-type]
 
     def evaluate(self) -> None:
         """Fill :attr:`out` at the current :attr:`x` and :attr:`P`."""

@@ -87,7 +87,7 @@ def prepare(
     q_n = finite("q_n", req.q_n, (nq,))
     q_ref = q_n if req.q_ref is None else finite("q_ref", req.q_ref, (nq,))
     speed = req.box is not None
-    if speed:
+    if req.box is not None:
         lower = np.maximum(finite("box.lower", req.box.lower, (nq,)), rig.q_min)
         upper = np.minimum(finite("box.upper", req.box.upper, (nq,)), rig.q_max)
         window = rig.v_max * rig.control_dt + joint_tol

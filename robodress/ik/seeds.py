@@ -37,7 +37,8 @@ class SeedLibrary:
         clearance: float = 0.01,
     ) -> None:
         rig = checker.rig
-        poses, positions = [], []
+        poses: list[np.ndarray] = []
+        positions: list[np.ndarray] = []
         for _ in range(50 * size):
             if len(poses) >= size:
                 break

@@ -92,8 +92,9 @@ class IKSolver:
             raise IKError("joint and position weights must be > 0")
         self._joint_weight = w.copy()
         self.problem = IKProblem(rig, self.effectors, self.active, terms, jit=settings.jit)
-        self._lins = tuple(self.problem.buffers() for _ in range(3))
-        pb, st = self.problem, settings
+        pb = self.problem
+        self._lins = (pb.buffers(), pb.buffers(), pb.buffers())
+        st = settings
         self.checker = PoseChecker(
             rig, self.effectors, pb.pairs, pb.moving_spheres, st.joint_tol, st.sphere_tol,
             terms.anchor_site,
@@ -258,7 +259,7 @@ class IKSolver:
             P[lay.direction] = unit("direction", req.direction)
         if lay.anchor.stop > lay.anchor.start:
             if req.anchor_position is None:
-                P[lay.anchor] = self.checker.site_position(prep.q_n, terms.anchor_site)
+                P[lay.anchor] = self.checker.site_position(prep.q_n, str(terms.anchor_site))
             else:
                 P[lay.anchor] = finite("anchor_position", req.anchor_position, (3,))
         if lay.stretch.stop > lay.stretch.start:

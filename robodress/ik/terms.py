@@ -28,7 +28,8 @@ class IKTerms:
     instead of a failure.
 
     Attributes:
-        joint_weight: ``W``, one value or one per active joint [1/rad^2].
+        joint_weight: ``W``, one value or one per active joint in ascending joint
+            index order (``IKSolver.active``) [1/rad^2].
         position_weight: Penalty on the effector position error [1/m^2].
         orientation_weight: Weight of ``E_orientation = 1 - d^T r(q)``; 0 leaves the term out.
         orientation_effector: Effector whose centre-to-tip axis ``r`` turns toward ``d``
@@ -91,7 +92,8 @@ class IKRequest:
     Attributes:
         targets: Target position of each effector [m], shape (n_effectors, 3), in the
             order the solver was built with (a (3,) array for one effector).
-        q_n: The last commanded pose [rad], shape (nq,). Held joints keep these values.
+        q_n: The last commanded pose [rad], shape (nq,). Held joints keep these values
+            (clipped into the bounds, so the whole answer lies in the box).
         q_ref: Reference pose of the regulariser [rad], shape (nq,); default ``q_n``.
         box: The per-tick box of safe commands (``robodress.safety.command_box``,
             i.e. ``backend.command_box()``), built around ``q_n``; shape (nq,) each. None
@@ -103,7 +105,8 @@ class IKRequest:
             position at ``q_n``.
         obstacles: Static obstacle spheres as rows ``(x, y, z, radius)`` [m], shape (k, 4),
             ``k <= IKTerms.max_obstacles``.
-        q_init: Start of the iteration [rad], shape (nq,); default ``q_n``.
+        q_init: Start of the iteration [rad], shape (nq,); default ``q_n``, which in a
+            control loop is the last answer (the warm start).
     """
 
     targets: np.ndarray

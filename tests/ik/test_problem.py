@@ -124,3 +124,25 @@ def test_the_graph_is_built_once(rig, full):
     for _ in range(3):
         full.solve(_loaded(full, rng)[1])
     assert full.problem.function is f
+
+
+@pytest.mark.slow
+def test_jit_compiled_function_matches_the_interpreted_one(rig):
+    from robodress.ik import IKSettings
+
+    terms = IKTerms(orientation_weight=1.0)
+    plain = IKSolver(rig, ["r_hand"], RIGHT_ARM, terms)
+    compiled = IKSolver(rig, ["r_hand"], RIGHT_ARM, terms, IKSettings(jit=True))
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        req = IKRequest(
+            targets=[0.3, -0.3, 1.0], q_n=rig.random_configuration(rng), direction=[0, 0, -1]
+        )
+        for s in (plain, compiled):
+            s.nlp_arguments(req)
+            s._lins[0].x[:] = req.q_n[RIGHT_ARM]
+            s._lins[0].evaluate()
+        for key in ("cost", "grad", "hess", "gap", "J_gap"):
+            np.testing.assert_allclose(
+                compiled._lins[0].out[key], plain._lins[0].out[key], rtol=1e-12, atol=1e-12
+            )
