@@ -154,6 +154,11 @@ class DynamixelBackend(Backend):
         """Control period [s] (the config's rate, else the rig's)."""
         return self._dt
 
+    @property
+    def last_tick(self) -> float:
+        """Time of the latest control tick [s, monotonic] (its state read followed it)."""
+        return self._next_tick - self._dt
+
     # --- connect ---------------------------------------------------------------------------
     def _connect(self) -> None:
         self.bus.open()

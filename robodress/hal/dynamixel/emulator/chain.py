@@ -161,14 +161,17 @@ class ServoChain:
         total_len = 1 + (length + 4) * len(ids)
         packet = bytearray(p.HEADER) + bytes((p.BROADCAST_ID, total_len & 0xFF, total_len >> 8))
         packet.append(p.STATUS)
+        crc = p.crc16(packet)
         for i in ids:
             s = listening.get(i)
             if s is None or s.spec.firmware < FAST_SYNC_READ_MIN_FIRMWARE:
                 break
             err, data = s.read(address, length)
-            packet += bytes((err | s.error_byte, i)) + data
-            crc = p.crc16(packet)
-            packet += bytes((crc & 0xFF, crc >> 8))
+            part = bytes((err | s.error_byte, i)) + data
+            crc = p.crc16(part, crc)  # the CRC runs over the whole packet so far
+            seal = bytes((crc & 0xFF, crc >> 8))
+            packet += part + seal
+            crc = p.crc16(seal, crc)
         if len(packet) == 8:
             return b""  # the first servo did not answer: nothing on the bus
         # An incomplete packet stops where the chain broke: the host times out on it.

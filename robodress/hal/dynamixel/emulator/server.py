@@ -152,7 +152,10 @@ class _Server:
         self.vanish_requested = False
 
     def wake(self) -> None:
-        os.write(self._wake_w, b"x")
+        try:
+            os.write(self._wake_w, b"x")
+        except OSError:  # the loop has already ended and closed its pipe
+            pass
 
     def drain(self, wait: float = 0.005) -> None:
         """Handle every byte the host has sent so far (waits ``wait`` [s] for the first)."""
@@ -221,7 +224,11 @@ class _Server:
         for ins in packets:
             now = time.monotonic()
             with self.lock:
-                reply = self.chain.handle(ins, baud, now)
+                try:
+                    reply = self.chain.handle(ins, baud, now)
+                except (IndexError, KeyError, ValueError) as exc:  # a malformed packet
+                    log.warning("emulator: packet 0x%02x ignored: %s", ins.instruction, exc)
+                    continue
             if reply and self.master >= 0:
                 if self.options.realtime:
                     time.sleep(500e-6 + len(reply) * 10.0 / baud)

@@ -98,6 +98,11 @@ class EmulatedServo:
     def __post_init__(self) -> None:
         self.table = control_table(self.spec.model)
         self.mem = bytearray(1024)
+        # Register and str keys hash alike (StrEnum), so one dict serves both.
+        self._spec = {n: (sp.address, sp.size, sp.signed) for n, sp in self.table.items.items()}
+        self._indirect_ranges = [(d0, d0 + c, a0) for a0, d0, c in self.table.indirect_banks]
+        self._indirect_area = [(a0, a0 + 2 * c) for a0, _, c in self.table.indirect_banks]
+        self._imap: dict[tuple[int, int], list[int]] = {}
         self._addr = {name: s.address for name, s in self.table.items.items()}
         self._owner: list[str | None] = [None] * 1024
         for name, s in sorted(self.table.items.items(), key=lambda kv: -kv[1].address):
@@ -128,13 +133,13 @@ class EmulatedServo:
 
     # --- memory ----------------------------------------------------------------------------
     def _set(self, register: Register | str, value: int) -> None:
-        spec = self.table.spec(register)
-        self.mem[spec.address : spec.address + spec.size] = bytes(pack(value, spec.size))
+        a, n, _ = self._spec[register]
+        self.mem[a : a + n] = (int(value) & ((1 << (8 * n)) - 1)).to_bytes(n, "little")
 
     def get(self, register: Register | str) -> int:
         """A register's value (signed where the item is signed)."""
-        spec = self.table.spec(register)
-        return unpack(self.mem[spec.address : spec.address + spec.size], spec.signed)
+        a, n, signed = self._spec[register]
+        return int.from_bytes(self.mem[a : a + n], "little", signed=signed)
 
     def _reset_ram(self) -> None:
         """Power-on RAM values: torque off, no errors, goal = present, indirect defaults."""
@@ -149,6 +154,7 @@ class EmulatedServo:
             for i in range(count):
                 self.mem[adr0 + 2 * i : adr0 + 2 * i + 2] = bytes(pack(data0 + i, 2))
         self._vel = 0.0
+        self._imap = {}
         self._set(Register.GOAL_POSITION, self._present_ticks())
         self._refresh_present()
 
@@ -196,6 +202,9 @@ class EmulatedServo:
         goal = self.get(Register.GOAL_POSITION) - self.get(Register.HOMING_OFFSET)
         self._set(Register.MOVING, int(abs(goal - self._pos) > 0.5 or self._vel != 0.0))
 
+    def _refresh_tick(self) -> None:
+        self._set(Register.REALTIME_TICK, int((self.now - self._boot_time) * 1000) % 32768)
+
     def update(self, now: float) -> None:
         """Advance motion and the Bus Watchdog to ``now`` [s]."""
         if now <= self.now:
@@ -215,10 +224,16 @@ class EmulatedServo:
             return
         self.now = now
         if not self.torque_on or self.get(Register.OPERATING_MODE) not in _POSITION_MODES:
-            self._vel = 0.0
-            self._refresh_present()
+            if self._vel:
+                self._vel = 0.0
+                self._refresh_present()
+            else:
+                self._refresh_tick()
             return
         target = float(self.get(Register.GOAL_POSITION) - self.get(Register.HOMING_OFFSET))
+        if self._vel == 0.0 and self._pos == target:
+            self._refresh_tick()
+            return
         ticks_per_rad = self.table.ticks_per_rev / (2 * math.pi)
         prof_v = self.get(Register.PROFILE_VELOCITY) or self.get(Register.VELOCITY_LIMIT)
         v_max = prof_v * self.table.velocity_unit * ticks_per_rad
@@ -255,16 +270,20 @@ class EmulatedServo:
         """(error, data) for a Read of ``length`` bytes at ``address``."""
         if address + length > len(self.mem):
             return ERR_DATA_RANGE, b""
-        data = bytearray()
-        for a in range(address, address + length):
-            data.append(self.mem[self._indirect_target(a)])
-        return 0, bytes(data)
+        end = address + length
+        if not any(lo < end and address < hi for lo, hi, _ in self._indirect_ranges):
+            return 0, bytes(self.mem[address:end])
+        targets = self._imap.get((address, length))
+        if targets is None:
+            targets = [self._indirect_target(a) for a in range(address, end)]
+            self._imap[(address, length)] = targets
+        return 0, bytes(map(self.mem.__getitem__, targets))
 
     def _indirect_target(self, address: int) -> int:
-        for adr0, data0, count in self.table.indirect_banks:
-            if data0 <= address < data0 + count:
-                i = address - data0
-                return unpack(self.mem[adr0 + 2 * i : adr0 + 2 * i + 2]) % len(self.mem)
+        for lo, hi, adr0 in self._indirect_ranges:
+            if lo <= address < hi:
+                k = adr0 + 2 * (address - lo)
+                return (self.mem[k] | self.mem[k + 1] << 8) % len(self.mem)
         return address
 
     def write(self, address: int, data: bytes) -> int:
@@ -285,6 +304,8 @@ class EmulatedServo:
             return err
         for t, b in new.items():
             self.mem[t] = b
+        if any(lo <= t < hi for t in new for lo, hi in self._indirect_area):
+            self._imap.clear()
         self._after_write(touched)
         return 0
 
