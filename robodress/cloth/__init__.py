@@ -12,6 +12,11 @@ Garments (one layer, faces counter-clockwise seen from outside):
     garment.arc(feature_name, center_dir (3,), arc_deg) -> (j,) loop vertices (grips)
     make_sleeve(radius=0.06, length=0.45, cuff_radius=None, n_vertices=500,
                 interior_depth=0.09) -> Garment with armhole, cuff, armhole_target
+    make_vest(width, depth, length, neck_radius, armhole_radius, n_vertices=2000,
+              interior_depth=0.05): hem, collar, left/right_armhole(_target)
+    make_jacket(..., sleeve_length=0.5, cuff_radius=0.055, sleeve_drop_deg=40,
+                n_vertices=3000, interior_depth=0.09): collar, hem, left/right_cuff,
+                left/right_armhole (seams), left/right_armhole_target (in the sleeves)
 
 Two layers (outer = source + offset * normal, inner = source - offset * normal):
     TwoLayerMesh.from_garment(garment, offset=0.003)
@@ -43,6 +48,7 @@ from robodress.cloth.feature import Feature
 from robodress.cloth.garment import Garment
 from robodress.cloth.geodesic import feature_distance, mesh_distance
 from robodress.cloth.goal import AlignmentGoal
+from robodress.cloth.jacket import make_jacket
 from robodress.cloth.sleeve import make_sleeve
 from robodress.cloth.success import (
     dressed_ratio,
@@ -52,6 +58,7 @@ from robodress.cloth.success import (
     piercing_edges,
 )
 from robodress.cloth.two_layer import TwoLayerMesh
+from robodress.cloth.vest import make_vest
 
 __all__ = [
     "AlignmentGoal",
@@ -64,7 +71,9 @@ __all__ = [
     "feature_crossed",
     "feature_distance",
     "limb_progress",
+    "make_jacket",
     "make_sleeve",
+    "make_vest",
     "mesh_distance",
     "pick_goal",
     "pierced",
