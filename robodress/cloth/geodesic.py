@@ -66,10 +66,12 @@ def mesh_distance(
         raise ConfigError(None, "sources", "no source vertex given")
     if method == "fmm":
         solver = pp3d.MeshFastMarchingDistanceSolver(v, f)
+        points = np.r_[src, src[:1]] if closed_loop else src
+        curves: list[list[tuple[int, list[float]]]]
         if closed_loop:
-            curves = [[(int(i), []) for i in np.r_[src, src[:1]]]]
+            curves = [[(int(i), []) for i in points]]
         else:
-            curves = [[(int(i), [])] for i in src]
+            curves = [[(int(i), [])] for i in points]
         dist = np.asarray(solver.compute_distance(curves), dtype=np.float64)
     elif method == "heat":
         solver = pp3d.MeshHeatMethodDistanceSolver(v, f)

@@ -57,7 +57,7 @@ def stitch_rings(a: IntArray, b: IntArray, b_shift: float) -> IntArray:
     return np.concatenate(tris, axis=0).astype(np.int64)
 
 
-def stitch_stack(rings: IntArray, offsets: NDArray[np.float64]) -> IntArray:
+def stitch_stack(rings: IntArray, offsets: NDArray[np.floating]) -> IntArray:
     """Triangles of a whole stack of rings.
 
     Args:
