@@ -146,7 +146,7 @@ def rrt_connect(
         raise PlanningError(PlanStatus.GOAL_INVALID.value, "the goal is in collision", 0)
     direct = valid_prefix(start, goal, step)
     if len(direct) and np.array_equal(direct[-1], goal):
-        return RRTResult(np.concatenate([start[None], direct]), 2, 0)
+        return RRTResult(np.stack([start, goal]), 2, 0)
     trees = [_Tree(start), _Tree(goal)]
     t_end = None if time_budget is None else clock() + time_budget  # type: ignore[misc]
     for it in range(1, max_iterations + 1):

@@ -1,0 +1,156 @@
+"""Planned paths on the reference rig: collision-free by an independent MuJoCo check."""
+
+import mujoco
+import numpy as np
+import pytest
+from plan_helpers import dense
+
+from robodress.errors import PlanningError
+from robodress.planning import ObstacleSpheres, PlannerSettings, PlanStatus, plan_path
+from robodress.planning.planner import make_checker
+
+# A mannequin forearm held in front of the rig's chest (static spheres).
+MANNEQUIN = ObstacleSpheres(
+    np.array([[0.42, 0.25, 1.0], [0.42, 0.15, 1.0], [0.42, 0.05, 1.0], [0.42, -0.05, 1.0]]),
+    np.full(4, 0.05),
+)
+
+
+def with_obstacles(rig, obstacles):
+    """The rig's model plus the obstacle spheres as a static body appended last."""
+    spec = mujoco.MjSpec.from_file(str(rig.path))
+    body = spec.worldbody.add_body(name="mannequin")
+    for c, r in zip(obstacles.centers, obstacles.radii):
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0], pos=c)
+    m = spec.compile()
+    first = m.body_geomadr[m.nbody - 1]
+    return m, list(range(first, first + len(obstacles.radii)))
+
+
+def mujoco_min_distance(rig, Q, obstacles=None):
+    """Smallest mj_geomDistance over the rig's sphere pairs (+ obstacles) at each state."""
+    if obstacles is None:
+        m, obs = rig.mj_model, []
+    else:
+        m, obs = with_obstacles(rig, obstacles)
+    d = mujoco.MjData(m)
+    g = [int(x) for x in rig.spheres.geom_ids]
+    pairs = [(g[i], g[j]) for i, j in rig.spheres.pairs] + [(a, o) for a in g for o in obs]
+    out = np.empty(len(Q))
+    for k, q in enumerate(Q):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        out[k] = min(mujoco.mj_geomDistance(m, d, a, b, 1.0, None) for a, b in pairs)
+    return out
+
+
+def pick(queries, dim, kind):
+    return next(q for q in queries if q["dim"] == dim and q["kind"] == kind)
+
+
+@pytest.mark.parametrize(("dim", "kind"), [(6, "torso"), (6, "arm"), (12, "arm")])
+def test_path_is_free_by_mujoco_and_starts_exactly(rig, queries, dim, kind):
+    q = pick(queries, dim, kind)
+    assert mujoco_min_distance(rig, dense(np.stack([q["q_start"], q["q_goal"]]))).min() < 0
+    path = plan_path(
+        rig, q["q_start"], q["q_goal"], joints=q["joints"], rng=np.random.default_rng(0)
+    )
+    assert np.array_equal(path.q[0], q["q_start"]) and np.array_equal(path.q[-1], q["q_goal"])
+    held = np.setdiff1d(np.arange(rig.nq), q["joints"])
+    assert (path.q[:, held] == q["q_start"][held]).all()
+    assert mujoco_min_distance(rig, dense(path.q)).min() >= -1e-9
+
+
+def blocked_by_mannequin(rig, rng):
+    """A left-arm query whose straight line only the mannequin blocks."""
+    free, _ = make_checker(rig, rig.home, np.arange(6))
+    with_m, _ = make_checker(rig, rig.home, np.arange(6), MANNEQUIN)
+    for _ in range(5000):
+        ends = rng.uniform(free.lower, free.upper, size=(2, 6))
+        if not with_m.is_valid(ends).all():
+            continue
+        line = dense(ends)
+        if free.is_valid(line).all() and not with_m.is_valid(line).all():
+            return free.full(ends)
+    raise AssertionError("no query blocked by the mannequin")
+
+
+def test_path_avoids_a_mannequin_arm(rig):
+    q_start, q_goal = blocked_by_mannequin(rig, np.random.default_rng(3))
+    line = dense(np.stack([q_start, q_goal]))
+    assert mujoco_min_distance(rig, line, MANNEQUIN).min() < 0
+    path = plan_path(
+        rig, q_start, q_goal, joints=np.arange(6), obstacles=MANNEQUIN, rng=np.random.default_rng(0)
+    )
+    assert mujoco_min_distance(rig, dense(path.q), MANNEQUIN).min() >= -1e-9
+
+
+def test_same_seed_same_path(rig, queries):
+    q = pick(queries, 12, "torso")
+    a = plan_path(rig, q["q_start"], q["q_goal"], rng=np.random.default_rng(7))
+    b = plan_path(rig, q["q_start"], q["q_goal"], rng=np.random.default_rng(7))
+    np.testing.assert_array_equal(a.q, b.q)
+    assert a.nodes == b.nodes
+
+
+def test_start_and_goal_in_collision(rig, queries):
+    q = pick(queries, 6, "torso")
+    inside = q["q_start"].copy()
+    inside[:6] = [0.0, -0.25, 0.0, 2.4, 0.0, 0.0]  # left forearm folded into the torso
+    checker, _ = make_checker(rig, inside, np.arange(6))
+    assert not checker.valid(inside[:6])
+    with pytest.raises(PlanningError) as err:
+        plan_path(rig, inside, q["q_goal"], joints=np.arange(6), rng=np.random.default_rng(0))
+    assert err.value.status == PlanStatus.START_INVALID
+    with pytest.raises(PlanningError) as err:
+        plan_path(rig, q["q_start"], inside, joints=np.arange(6), rng=np.random.default_rng(0))
+    assert err.value.status == PlanStatus.GOAL_INVALID
+
+
+def test_no_path_raises_timeout_with_nodes(rig):
+    """Only the left elbow moves and a sphere sits in the hand's way: no path exists."""
+    from robodress.model import MujocoKinematics
+
+    q_start, q_goal = rig.home.copy(), rig.home.copy()
+    q_start[3], q_goal[3] = 0.2, 2.0
+    mid = rig.home.copy()
+    mid[3] = 1.1
+    hand = MujocoKinematics(rig).site_pose(mid, "l_clamp").p_world
+    wall = ObstacleSpheres(hand[None], np.array([0.03]))
+    with pytest.raises(PlanningError) as err:
+        plan_path(
+            rig,
+            q_start,
+            q_goal,
+            joints=np.array([3]),
+            obstacles=wall,
+            rng=np.random.default_rng(0),
+            settings=PlannerSettings(max_iterations=50),
+        )
+    assert err.value.status == PlanStatus.TIMEOUT
+    assert err.value.nodes >= 2
+    # A wall-clock budget with an injected clock stops it too.
+    ticks = iter(np.arange(0.0, 1e3, 0.01))
+    with pytest.raises(PlanningError) as err:
+        plan_path(
+            rig,
+            q_start,
+            q_goal,
+            joints=np.array([3]),
+            obstacles=wall,
+            rng=np.random.default_rng(0),
+            time_budget=0.05,
+            clock=lambda: next(ticks),
+        )
+    assert err.value.status == PlanStatus.TIMEOUT
+
+
+def test_bad_input(rig, queries):
+    q = pick(queries, 6, "torso")
+    goal = q["q_goal"].copy()
+    goal[8] += 0.1  # a right-arm joint, not planned for
+    with pytest.raises(PlanningError) as err:
+        plan_path(rig, q["q_start"], goal, joints=np.arange(6), rng=np.random.default_rng(0))
+    assert err.value.status == PlanStatus.INVALID_INPUT
+    with pytest.raises(PlanningError):
+        plan_path(rig, q["q_start"], q["q_goal"], joints=np.arange(6))  # no generator

@@ -1,0 +1,80 @@
+"""Timed trajectories respect speed and acceleration limits and pass the safety filter untouched."""
+
+import numpy as np
+import pytest
+
+from robodress.errors import PlanningError
+from robodress.planning import plan_path
+from robodress.planning.planner import make_checker
+from robodress.planning.timing import time_parameterize
+from robodress.safety import CommandFilter, JointLimits
+
+
+def replay(traj, limits, dt):
+    """Feed the trajectory to the safety filter tick by tick; number of clipped ticks."""
+    f = CommandFilter(limits, dt)
+    f.reset(traj.q[0])
+    clipped = sum(bool(f.apply(q).clipped.any()) for q in traj.q[1:])
+    return clipped + bool(f.apply(traj.q[-1]).clipped.any())  # holding the goal afterwards
+
+
+@pytest.fixture(scope="module")
+def planned(rig, queries):
+    out = []
+    for kind, dim in (("torso", 12), ("arm", 12), ("arm", 6)):
+        q = next(x for x in queries if x["dim"] == dim and x["kind"] == kind)
+        out.append(
+            (
+                q,
+                plan_path(
+                    rig, q["q_start"], q["q_goal"], joints=q["joints"], rng=np.random.default_rng(1)
+                ),
+            )
+        )
+    return out
+
+
+@pytest.mark.parametrize("speed_scale", [1.0, 0.4])
+def test_limits_hold_and_filter_never_clips(rig, planned, speed_scale):
+    limits = JointLimits.from_rig(rig).scaled(speed_scale)
+    dt = rig.control_dt
+    for q, path in planned:
+        traj = time_parameterize(path, limits, dt)
+        assert np.array_equal(traj.q[0], q["q_start"]) and np.array_equal(traj.q[-1], q["q_goal"])
+        np.testing.assert_allclose(np.diff(traj.t), dt)
+        vel = np.diff(traj.q, axis=0) / dt
+        acc = np.diff(vel, axis=0) / dt
+        assert (np.abs(vel) <= limits.v_max + 1e-9).all()
+        assert (np.abs(acc) <= limits.a_max + 1e-9).all()
+        assert np.abs(vel[0]).max() <= limits.a_max.max() * dt  # starts from rest
+        assert np.abs(vel[-1]).max() <= limits.a_max.max() * dt  # stops at the goal
+        assert replay(traj, limits, dt) == 0
+        assert (traj.q >= limits.q_min).all() and (traj.q <= limits.q_max).all()
+
+
+def test_samples_stay_on_a_free_path(rig, planned):
+    limits = JointLimits.from_rig(rig)
+    for q, path in planned:
+        traj = time_parameterize(path, limits, rig.control_dt)
+        _, motion = make_checker(rig, q["q_start"], q["joints"])
+        assert motion.path_valid(traj.q[:, q["joints"]])  # also the chords between ticks
+
+
+def test_slower_limits_take_longer(rig, planned):
+    _, path = planned[0]
+    fast = time_parameterize(path, JointLimits.from_rig(rig), rig.control_dt)
+    slow = time_parameterize(path, JointLimits.from_rig(rig).scaled(0.5), rig.control_dt)
+    assert slow.duration > 1.5 * fast.duration
+    # No faster than the slowest joint's travel at full speed allows.
+    travel = np.abs(np.diff(path.q, axis=0)).sum(axis=0)
+    assert fast.duration >= (travel / JointLimits.from_rig(rig).v_max).max()
+
+
+def test_single_point_and_bad_input(rig):
+    limits = JointLimits.from_rig(rig)
+    traj = time_parameterize(np.stack([rig.home, rig.home]), limits, rig.control_dt)
+    assert len(traj.q) == 1 and np.array_equal(traj.q[0], rig.home)
+    with pytest.raises(PlanningError):
+        time_parameterize(np.full((3, rig.nq), np.nan), limits, rig.control_dt)
+    with pytest.raises(PlanningError):
+        time_parameterize(np.stack([rig.home, rig.home]), limits, 0.0)
