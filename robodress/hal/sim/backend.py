@@ -80,6 +80,7 @@ class SimBackend(Backend):
         self._nq = self.rig.nq
         self._goal = scene.q_start.copy()
         self._v_step = self.limits.v_max * self.model.opt.timestep
+        self._ramp = np.arange(1, self.substeps + 1, dtype=float)
         self._eq_data0 = self.model.eq_data.copy()
         self.gripped: dict[str, str] = {}
         self.step_wall = 0.0
@@ -114,10 +115,13 @@ class SimBackend(Backend):
 
     def _wait_for_tick(self) -> float:
         m, d = self.model, self.data
-        ctrl = d.ctrl[: self._nq]
+        # The profile generator's setpoint for every substep of this tick, at once.
+        ctrl0 = d.ctrl[: self._nq].copy()
+        reach = self._ramp[:, None] * self._v_step
+        setpoints = ctrl0 + np.clip(self._goal - ctrl0, -reach, reach)
         wall = 0.0
-        for _ in range(self.substeps):
-            ctrl += np.clip(self._goal - ctrl, -self._v_step, self._v_step)
+        for k in range(self.substeps):
+            d.ctrl[: self._nq] = setpoints[k]
             t0 = time.perf_counter()
             mujoco.mj_step(m, d)
             wall += time.perf_counter() - t0

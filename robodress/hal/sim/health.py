@@ -19,7 +19,7 @@ MAX_DISTANCE = 50.0
 
 def warning_counts(data: mujoco.MjData) -> np.ndarray:
     """How often each MuJoCo warning has fired, shape (mjNWARNING,)."""
-    return np.array([int(w.number) for w in data.warning], dtype=np.int64)
+    return np.array(data.warning.number, dtype=np.int64)
 
 
 class HealthMonitor:

@@ -95,9 +95,12 @@ def look_at_xyaxes(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def rig_spec(rig_path: Path, timestep: float) -> mujoco.MjSpec:
-    """The rig's scene as a spec with gravity-compensated links and the given timestep."""
+    """The rig's scene as a spec: gravity-compensated links, the timestep, elliptic cones."""
     spec = mujoco.MjSpec.from_file(str(rig_path))
     spec.option.timestep = timestep
+    # Elliptic friction cones: CG converges in about half the iterations it needs with
+    # pyramids once the arm is in the sleeve (which then hit the 100-iteration cap).
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     for body in spec.bodies:
         if body.name and body.name != "world":
             body.gravcomp = 1.0

@@ -35,8 +35,8 @@ class SceneParams:
         edge_solref: Time constant of the edge equalities [s] (smaller = stiffer).
         flex_radius: Cloth thickness used for contact [m].
         grip_arc_deg: Angle of the armhole rim held by the clamp [deg].
-        tilt_deg: Built pose only: how far the sleeve's axis points below horizontal [deg]
-            (the settle lets it hang from there); None = the scene's own (sleeve 45, assist 0).
+        tilt_deg: Built pose only: rotation of the held rim about the pad axis [deg]
+            (the settle lets the sleeve hang from there); None = the scene's own (0).
         self_collision: Cloth-cloth contact (off by default: it costs and the measured
             working setting had none).
         timestep: Physics step [s], at most 4 ms.

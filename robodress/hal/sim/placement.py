@@ -86,6 +86,34 @@ def pad_pose_frame(
     return rot @ up, rot @ n
 
 
+def pad_plane_frame(
+    pad_axis_world: FloatArray, tip_world: FloatArray, tilt: float = 0.0
+) -> tuple[FloatArray, FloatArray]:
+    """Up and opening-normal directions for a rim held in the pad's face plane.
+
+    The arc curves within the plane of the pad and the clamp's tip axis (as a flat pad
+    pinches it), so the opening lies beyond the pad along the tip; of the two sides of
+    that plane the opening faces the upper one.
+
+    Args:
+        pad_axis_world: Direction of the pad. Shape (3,).
+        tip_world: The clamp's centre-to-tip direction. Shape (3,).
+        tilt: Extra rotation of the rim about the pad axis [rad] (right-handed).
+
+    Returns:
+        (up_world, normal_world): from the rim's centre to the arc middle, and the
+        opening's outward normal; each shape (3,).
+    """
+    u = _unit(pad_axis_world, "pad axis")
+    t = np.asarray(tip_world, dtype=float)
+    up = -_unit(t - u * (t @ u), "tip (across the pad)")
+    n = np.cross(u, up)
+    if n[2] < 0:
+        n = -n
+    rot = rotation_about(u, tilt)
+    return rot @ up, rot @ n
+
+
 def quat_from_matrix(R: FloatArray) -> FloatArray:
     """Unit quaternion (w, x, y, z) of a rotation matrix. Shape (4,)."""
     R = np.asarray(R, dtype=float)

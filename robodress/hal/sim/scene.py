@@ -232,7 +232,10 @@ def _held_grip(
     pad_axis, tip = R_s[:, 1], -R_s[:, 2]
     grip_point = site.p_world + tip * lay.grip_offset
     tilt = np.radians(lay.tilt_deg if params.tilt_deg is None else params.tilt_deg)
-    up, normal = placement.pad_pose_frame(pad_axis, lay.opening_toward, tilt)
+    if lay.arc_in_pad_plane:
+        up, normal = placement.pad_plane_frame(pad_axis, tip, tilt)
+    else:
+        up, normal = placement.pad_pose_frame(pad_axis, lay.opening_toward, tilt)
     R_wg = placement.garment_rotation(lay.center_dir_local, up, normal)
     verts = garment.arc(lay.feature, lay.center_dir_local, params.grip_arc_deg)
     loop = garment.feature(lay.feature).loop

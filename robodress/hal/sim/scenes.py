@@ -52,6 +52,9 @@ class SceneLayout:
         camera_pos: Depth camera position [m], shape (3,).
         camera_target: Point the camera looks at [m], shape (3,).
         has_mannequin: Whether the scene holds the static mannequin.
+        arc_in_pad_plane: The held arc curves in the pad's face plane (the opening lies
+            beyond the pad along the clamp's tip); else the rim hangs in a vertical plane
+            with its opening facing ``opening_toward``.
     """
 
     name: str
@@ -66,6 +69,7 @@ class SceneLayout:
     camera_pos: np.ndarray
     camera_target: np.ndarray
     has_mannequin: bool
+    arc_in_pad_plane: bool
 
 
 def _q(left: tuple[float, ...], right: tuple[float, ...]) -> np.ndarray:
@@ -84,10 +88,11 @@ def layout(name: str) -> SceneLayout:
             opening_toward=np.array([-1.0, 0.0, 0.0]),
             grip_offset=0.015,
             pad_half_width=0.06,
-            tilt_deg=45.0,
+            tilt_deg=0.0,
             camera_pos=np.array([0.05, -0.5, 1.45]),
             camera_target=np.array([0.37, -0.1, 0.95]),
             has_mannequin=False,
+            arc_in_pad_plane=True,
         )
     return SceneLayout(
         name="assist",
@@ -102,4 +107,5 @@ def layout(name: str) -> SceneLayout:
         camera_pos=np.array([0.1, 0.75, 1.5]),
         camera_target=np.array([0.38, 0.3, 1.0]),
         has_mannequin=True,
+        arc_in_pad_plane=False,
     )
