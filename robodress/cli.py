@@ -6,13 +6,20 @@ naming the file and exit with code 2; nothing moves.
 
 from __future__ import annotations
 
-import argparse
-import logging
-import sys
-from collections.abc import Callable, Sequence
+import os
 
-from robodress import __version__
-from robodress.errors import RobodressError
+# MuJoCo picks its GL backend when first imported: default to headless EGL.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import logging  # noqa: E402
+import sys  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from robodress import __version__  # noqa: E402
+from robodress.errors import RobodressError  # noqa: E402
 
 EXIT_USAGE = 2
 
@@ -26,7 +33,9 @@ def _cmd_info(args: argparse.Namespace) -> int:
     print(f"rig: {rig.path}")
     print(f"control rate: {rig.control_rate_hz:g} Hz")
     print(f"joints ({rig.nq}):")
-    header = f"  {'name':<18} {'servo':<12} {'lower':>7} {'upper':>7} {'v_max':>6} {'a_max':>6}  role"
+    header = (
+        f"  {'name':<18} {'servo':<12} {'lower':>7} {'upper':>7} {'v_max':>6} {'a_max':>6}  role"
+    )
     print(header)
     print(f"  {'':<18} {'':<12} {'[rad]':>7} {'[rad]':>7} {'rad/s':>6} {'rad/s2':>6}")
     for j in rig.joints:
@@ -43,11 +52,48 @@ def _cmd_info(args: argparse.Namespace) -> int:
         print(f"  {'':<10} chain: {chain}")
     n_caps = sum(len(c) for c in rig.capsules.values())
     print(f"limb capsules: {n_caps} on {len(rig.capsules)} bodies")
-    print(
-        f"collision spheres: {len(rig.spheres.radii)}, "
-        f"pairs checked: {len(rig.spheres.pairs)}"
-    )
+    print(f"collision spheres: {len(rig.spheres.radii)}, pairs checked: {len(rig.spheres.pairs)}")
     return 0
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from robodress.control.run import run_in_twin
+
+    verdict = run_in_twin(
+        args.task,
+        seed=args.seed,
+        n_vertices=args.vertices,
+        runs_root=Path(args.runs) if args.runs else None,
+        video=args.video,
+        viewer=args.viewer,
+        studio=args.studio,
+        realtime=args.realtime,
+        quiet=args.json,
+    )
+    if args.json:
+        print(json.dumps(verdict))
+    return 0 if verdict["success"] else 1
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    args.task = "sleeve"
+    args.viewer = args.studio = args.realtime = False
+    args.vertices = None
+    return _cmd_sim(args)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from robodress.control.replay import replay_run
+
+    out = replay_run(Path(args.run), video=args.video, viewer=args.viewer)
+    print(f"replayed {args.run}" + (f" -> {out}" if out else ""))
+    return 0
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=int, default=0, help="random seed of the planners")
+    p.add_argument("--runs", help="folder for run folders (default: ./runs)")
+    p.add_argument("--json", action="store_true", help="print the verdict as JSON (last line)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,6 +108,30 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="describe a rig: joints, limits, effectors, spheres")
     info.add_argument("rig", nargs="?", help="rig MJCF (default: the reference rig)")
     info.set_defaults(func=_cmd_info)
+
+    demo = sub.add_parser("demo", help="dress a sleeve in the MuJoCo twin (headless) and report")
+    _add_run_options(demo)
+    demo.add_argument("--video", help="MP4 path (default: video.mp4 in the run folder)")
+    demo.set_defaults(func=_cmd_demo)
+
+    sim = sub.add_parser("sim", help="run a task in the MuJoCo twin")
+    sim.add_argument("task", help="a shipped task's name (sleeve, assist) or a task file")
+    _add_run_options(sim)
+    sim.add_argument("--vertices", type=int, help="garment resolution (vertex count)")
+    watch = sim.add_mutually_exclusive_group()
+    watch.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
+    watch.add_argument("--studio", action="store_true", help="web viewer on localhost")
+    watch.add_argument("--video", help="write an MP4 here")
+    sim.add_argument("--realtime", action="store_true", help="pace the twin to the wall clock")
+    sim.set_defaults(func=_cmd_sim)
+
+    replay = sub.add_parser("replay", help="replay a run folder in the twin (viewer or video)")
+    replay.add_argument("run", help="a run folder (with ticks.jsonl and summary.json)")
+    replay.add_argument(
+        "--video", help="write an MP4 here (default: the viewer if a display exists)"
+    )
+    replay.add_argument("--viewer", action="store_true", help="MuJoCo's viewer")
+    replay.set_defaults(func=_cmd_replay)
     return parser
 
 

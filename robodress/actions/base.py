@@ -1,0 +1,99 @@
+"""What every action primitive shares: the context it runs in and what a tick returns.
+
+An action is started once, then stepped every control tick until it is done or
+fails. It returns a joint target (or None to hold) and a few numbers for the log;
+the controller passes the target through the safety filter and the HAL. Actions
+talk to :class:`robodress.hal.base.Backend` only, never to a concrete backend.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from robodress.hal.base import Backend, JointState
+from robodress.model import MujocoKinematics, RigModel
+
+
+class Status(Enum):
+    """Where an action stands after a tick."""
+
+    RUNNING = "running"
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass
+class StepResult:
+    """One tick of an action.
+
+    Attributes:
+        q_target: Joint target for the whole rig [rad], shape (nq,), or None to hold.
+        status: RUNNING, DONE or FAILED.
+        failure: The failure class when FAILED (see :mod:`robodress.control.metrics`).
+        reason: Human-readable reason for a failure.
+        info: Numbers for the tick log (JSON-serialisable).
+        stop: Bring the commanded velocity to zero now (hold where the last command is),
+            even against the acceleration bound: used when continuing the motion would
+            break a harder rule (a collision the speed window cannot brake for).
+    """
+
+    q_target: np.ndarray | None
+    status: Status = Status.RUNNING
+    failure: str | None = None
+    reason: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+    stop: bool = False
+
+
+@dataclass
+class ActionContext:
+    """What actions may use.
+
+    Attributes:
+        backend: The connected HAL backend.
+        rig: The rig's model.
+        kin: Numeric FK (owns its own MjData).
+        world: Scene knowledge the controller gathered (garment geometry, body points,
+            obstacle spheres); see :class:`robodress.control.world.World`.
+        rng: Random generator for planners.
+    """
+
+    backend: Backend
+    rig: RigModel
+    kin: MujocoKinematics
+    world: Any
+    rng: np.random.Generator
+
+    @property
+    def dt(self) -> float:
+        return self.backend.control_dt
+
+    def last_command(self) -> np.ndarray:
+        """The last safe command (where the next tick's speed window is centred) [rad]."""
+        return self.backend.filter.q_cmd.copy()
+
+
+class ActionPrimitive(ABC):
+    """A dressing action: started once, then stepped each tick."""
+
+    kind: str = "action"
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.t_start = 0.0
+
+    def start(self, ctx: ActionContext, state: JointState) -> None:
+        """Called on the first tick of the action (plan here)."""
+        self.t_start = state.stamp
+
+    @abstractmethod
+    def step(self, ctx: ActionContext, state: JointState) -> StepResult:
+        """One control tick: return a target and the action's status."""
+
+    def elapsed(self, state: JointState) -> float:
+        return state.stamp - self.t_start

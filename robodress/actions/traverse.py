@@ -1,0 +1,185 @@
+"""Traversal: the seed's feed-forward drag and stretch, planned once at the start.
+
+Both compute a series of effector targets, solve the collision-free IK for each
+(keyframes, warm-started from the previous one so consecutive keyframes stay
+close), plan collision-free RRT-Connect legs between them, smooth and time the
+whole path, and follow it.
+
+- **Stretch**: the limb straightens into the tube along the direction from the
+  anchor (the clamp holding the garment) to the effector, with the seed's
+  E_stretch term lining the limb's bodies up with that direction. On a fixed torso
+  the anchor is held by construction: only the stretching limb's joints move.
+- **Drag**: one effector drags the garment along a limb, through path nodes just
+  off the surface of the limb's joints (wrist, elbow, shoulder).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepResult
+from robodress.actions.follow import TrajectoryFollower, plan_through
+from robodress.actions.solvers import SolverCache
+from robodress.errors import IKError, UnknownNameError
+from robodress.hal.base import JointState
+from robodress.ik import IKRequest, IKTerms
+
+TARGET_SPACING = 0.04  # [m] between consecutive keyframe targets
+KEYFRAME_TOLERANCE = 0.01  # [m] a keyframe further than this from its target fails the plan
+
+
+def straight_targets(start: np.ndarray, goal: np.ndarray, spacing: float) -> list[np.ndarray]:
+    """Points from ``start`` (excluded) to ``goal`` (included) at most ``spacing`` apart."""
+    n = max(1, int(np.ceil(np.linalg.norm(goal - start) / spacing)))
+    return [start + (goal - start) * (k / n) for k in range(1, n + 1)]
+
+
+def solve_keyframes(
+    ctx: ActionContext,
+    solver_key: tuple[list[str], list[int], IKTerms],
+    solvers: SolverCache,
+    targets: list[np.ndarray],
+    stretch_direction: np.ndarray | None = None,
+) -> list[np.ndarray]:
+    """Collision-free IK keyframes for ``targets``, each warm-started from the last."""
+    effectors, active, terms = solver_key
+    solver = solvers.get(effectors, active, terms)
+    q = ctx.last_command()
+    keyframes = []
+    for i, target in enumerate(targets):
+        result = solver.solve(
+            IKRequest(
+                targets=target,
+                q_n=q,
+                q_ref=q,
+                box=None,
+                stretch_direction=stretch_direction,
+                obstacles=ctx.world.obstacle_rows(),
+                q_init=q,
+            )
+        )
+        if result.residual > KEYFRAME_TOLERANCE:
+            raise IKError(
+                f"keyframe {i + 1}/{len(targets)} misses its target by {result.residual:.3f} m "
+                f"({result.reason or result.status})"
+            )
+        q = result.q
+        keyframes.append(q)
+    return keyframes
+
+
+class _PlannedTraversal(ActionPrimitive):
+    """A traversal that plans keyframes at start and follows the timed path."""
+
+    def __init__(self, label: str, effector: str, max_seconds: float, solvers: SolverCache) -> None:
+        super().__init__(label)
+        self.effector = effector
+        self.max_seconds = max_seconds
+        self.solvers = solvers
+        self._follower: TrajectoryFollower | None = None
+
+    def plan(self, ctx: ActionContext, state: JointState) -> list[np.ndarray]:
+        raise NotImplementedError
+
+    def start(self, ctx: ActionContext, state: JointState) -> None:
+        super().start(ctx, state)
+        joints = np.array(ctx.rig.effector(self.effector).chain)
+        keyframes = self.plan(ctx, state)
+        trajectory, path = plan_through(ctx, keyframes, joints)
+        self.planned_nodes = path.nodes
+        self._follower = TrajectoryFollower(trajectory)
+
+    def step(self, ctx: ActionContext, state: JointState) -> StepResult:
+        if self._follower is None:
+            return StepResult(None, Status.FAILED, "IK or planning failure", "not planned")
+        if self.elapsed(state) > self.max_seconds:
+            return StepResult(None, Status.FAILED, "timeout", f"over {self.max_seconds:g} s")
+        return self._follower.step(ctx, state)
+
+
+class Stretch(_PlannedTraversal):
+    """Straighten the effector's limb by ``distance`` along anchor -> effector."""
+
+    kind = "stretch"
+
+    def __init__(
+        self,
+        label: str,
+        effector: str,
+        anchor: str,
+        distance: float,
+        max_seconds: float,
+        solvers: SolverCache,
+        stretch_weight: float = 0.02,
+    ) -> None:
+        super().__init__(label, effector, max_seconds, solvers)
+        self.anchor = anchor
+        self.distance = distance
+        self.stretch_weight = stretch_weight
+
+    def plan(self, ctx: ActionContext, state: JointState) -> list[np.ndarray]:
+        q = ctx.last_command()
+        p = ctx.kin.site_pose(q, self.effector).p_world
+        p_anchor = ctx.kin.site_pose(q, self.anchor).p_world
+        d = p - p_anchor
+        d /= np.linalg.norm(d)
+        self.direction = d
+        terms = IKTerms(stretch_weight=self.stretch_weight, stretch_effector=self.effector)
+        active = list(ctx.rig.effector(self.effector).chain)
+        targets = straight_targets(p, p + self.distance * d, TARGET_SPACING)
+        return solve_keyframes(ctx, ([self.effector], active, terms), self.solvers, targets, d)
+
+
+class Drag(_PlannedTraversal):
+    """Drag the garment with ``effector`` through points just off a limb's joints."""
+
+    kind = "drag"
+
+    def __init__(
+        self,
+        label: str,
+        effector: str,
+        along: list[str],
+        offset: np.ndarray,
+        max_seconds: float,
+        solvers: SolverCache,
+        offset_from: str | None = None,
+    ) -> None:
+        super().__init__(label, effector, max_seconds, solvers)
+        self.along = along
+        self.offset = np.asarray(offset, dtype=float)
+        self.offset_from = offset_from
+
+    def path_nodes(self, ctx: ActionContext, q: np.ndarray, offset: np.ndarray) -> list[np.ndarray]:
+        """World points of the named joints (rig) or body points (scene), plus the offset."""
+        nodes = []
+        for name in self.along:
+            if name in ctx.rig.joint_names:
+                point = ctx.kin.joint_anchor(q, name)
+            elif name in ctx.world.body_points:
+                point = ctx.world.body_point(name)
+            else:
+                names = [*ctx.rig.joint_names, *ctx.world.body_points]
+                raise UnknownNameError("drag path node", name, names)
+            nodes.append(point + offset)
+        return nodes
+
+    def plan(self, ctx: ActionContext, state: JointState) -> list[np.ndarray]:
+        q = ctx.last_command()
+        p = ctx.kin.site_pose(q, self.effector).p_world
+        offset = self.offset.copy()
+        if self.offset_from is not None:
+            # Keep the held feature where it is relative to the effector: the nodes are
+            # limb points, and the effector rides that far from the feature's centre.
+            obs = ctx.backend.cloth_observation()
+            if obs is None:
+                raise IKError(f"{self.label}: offset_from needs a cloth observation")
+            loop = ctx.world.garment.feature(self.offset_from).loop
+            offset += p - obs.vertices[loop].mean(axis=0)
+        self.applied_offset = offset
+        targets: list[np.ndarray] = []
+        for node in self.path_nodes(ctx, state.q, offset):
+            targets += straight_targets(p, node, TARGET_SPACING)
+            p = node
+        active = list(ctx.rig.effector(self.effector).chain)
+        return solve_keyframes(ctx, ([self.effector], active, IKTerms()), self.solvers, targets)

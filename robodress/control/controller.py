@@ -1,0 +1,192 @@
+"""The controller: runs an action queue at the rig's control rate over any backend.
+
+Each tick: read the state, step the current action, pass its target (or the
+last command, to hold) through the backend's safety filter, log the tick, wait
+for the next tick. Overruns (a tick longer than the control period in real-time
+mode) are logged; repeated overruns slow the task down, then stop it safely.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robodress.actions.base import ActionContext, ActionPrimitive, Status
+from robodress.control.ticklog import TickLog
+from robodress.errors import RobodressError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ActionOutcome:
+    """How one action ended."""
+
+    label: str
+    kind: str
+    status: str
+    t_start: float
+    t_end: float
+    failure: str | None = None
+    reason: str = ""
+
+
+@dataclass
+class RunResult:
+    """How the queue ended."""
+
+    completed: bool
+    outcomes: list[ActionOutcome] = field(default_factory=list)
+    failure: str | None = None
+    reason: str = ""
+    ticks: int = 0
+    sim_seconds: float = 0.0
+    wall_seconds: float = 0.0
+    overruns: int = 0
+    clips: int = 0
+
+
+TickHook = Callable[[int, dict], None]
+
+
+class Controller:
+    """Runs actions one after another, one step per control tick.
+
+    Args:
+        ctx: The action context (backend connected).
+        log: Where ticks are logged.
+        realtime: True on hardware or a real-time twin: overruns are counted and acted on.
+        max_overruns: Consecutive overruns before the task is slowed; twice that stops it.
+        on_tick: Optional hook called after each tick (progress bars, shadows, recorders).
+    """
+
+    def __init__(
+        self,
+        ctx: ActionContext,
+        ticklog: TickLog,
+        realtime: bool = False,
+        max_overruns: int = 5,
+        on_tick: TickHook | None = None,
+    ) -> None:
+        self.ctx = ctx
+        self.ticklog = ticklog
+        self.realtime = realtime
+        self.max_overruns = max_overruns
+        self.on_tick = on_tick
+
+    def run(self, actions: list[ActionPrimitive], max_seconds: float | None = None) -> RunResult:
+        """Run ``actions`` in order; stop at the first failure (and end in a safe stop)."""
+        backend = self.ctx.backend
+        result = RunResult(completed=False)
+        wall0 = time.perf_counter()
+        t0 = backend.read_state().stamp
+        tick = 0
+        consecutive_overruns = 0
+        try:
+            for action in actions:
+                state = backend.read_state()
+                action.start(self.ctx, state)
+                outcome = ActionOutcome(
+                    action.label, action.kind, "running", state.stamp, state.stamp
+                )
+                result.outcomes.append(outcome)
+                log.info("action %s (%s) starts at t=%.2f", action.label, action.kind, state.stamp)
+                while True:
+                    tick_start = time.perf_counter()
+                    state = backend.read_state()
+                    step = action.step(self.ctx, state)
+                    step_ms = (time.perf_counter() - tick_start) * 1e3
+                    if step.stop:
+                        backend.filter.hold()
+                    target = step.q_target if step.q_target is not None else self.ctx.last_command()
+                    report = backend.send_positions(target)
+                    result.clips += int(report.clipped.any())
+                    record = {
+                        "tick": tick,
+                        "t": state.stamp,
+                        "action": action.label,
+                        "kind": action.kind,
+                        "q": state.q,
+                        "qd": state.qd,
+                        "q_cmd": report.q_commanded,
+                        "clipped": np.flatnonzero(report.clipped).tolist(),
+                        "held": report.held,
+                        "step_ms": step_ms,
+                        "info": step.info,
+                    }
+                    backend.wait_for_tick()
+                    tick_ms = (time.perf_counter() - tick_start) * 1e3
+                    record["tick_ms"] = tick_ms
+                    self.ticklog.write(record)
+                    if self.on_tick is not None:
+                        self.on_tick(tick, record)
+                    tick += 1
+                    if self.realtime and tick_ms > 1e3 * backend.control_dt * 1.05:
+                        result.overruns += 1
+                        consecutive_overruns += 1
+                        log.warning("tick %d overran: %.1f ms", tick, tick_ms)
+                        if consecutive_overruns >= 2 * self.max_overruns:
+                            raise _Stop("overrun", f"{consecutive_overruns} consecutive overruns")
+                    else:
+                        consecutive_overruns = 0
+                    if step.status is Status.DONE:
+                        outcome.status = "done"
+                        break
+                    if step.status is Status.FAILED:
+                        outcome.status = "failed"
+                        outcome.failure, outcome.reason = step.failure, step.reason
+                        raise _Stop(step.failure or "failed", step.reason)
+                    elapsed = state.stamp - t0
+                    if max_seconds is not None and elapsed >= max_seconds:
+                        outcome.status = "stopped"
+                        result.reason = f"reached max_seconds={max_seconds:g}"
+                        result.completed = True
+                        return self._finish(result, tick, t0, wall0)
+                outcome.t_end = backend.read_state().stamp
+            result.completed = True
+        except _Stop as stop:
+            result.failure, result.reason = stop.failure, stop.reason
+            log.warning("run stopped: %s (%s)", stop.failure, stop.reason)
+            backend.safe_stop()
+        except RobodressError as exc:
+            result.failure, result.reason = _failure_class(exc), str(exc)
+            if result.outcomes:
+                result.outcomes[-1].status = "failed"
+                result.outcomes[-1].failure = result.failure
+                result.outcomes[-1].reason = str(exc)
+            log.warning("run stopped by %s: %s", type(exc).__name__, exc)
+            backend.safe_stop()
+        return self._finish(result, tick, t0, wall0)
+
+    def _finish(self, result: RunResult, tick: int, t0: float, wall0: float) -> RunResult:
+        result.ticks = tick
+        result.sim_seconds = self.ctx.backend.read_state().stamp - t0
+        result.wall_seconds = time.perf_counter() - wall0
+        if result.outcomes and result.outcomes[-1].status == "running":
+            result.outcomes[-1].t_end = self.ctx.backend.read_state().stamp
+        return result
+
+
+class _Stop(Exception):
+    def __init__(self, failure: str, reason: str) -> None:
+        super().__init__(reason)
+        self.failure = failure
+        self.reason = reason
+
+
+def _failure_class(exc: RobodressError) -> str:
+    from robodress.errors import HardwareError, IKError, PlanningError, SafetyError, SimulationError
+
+    if isinstance(exc, SimulationError):
+        return "sim diverged"
+    if isinstance(exc, (IKError, PlanningError)):
+        return "IK or planning failure"
+    if isinstance(exc, HardwareError):
+        return "hardware fault"
+    if isinstance(exc, SafetyError):
+        return "safety stop"
+    return "error"

@@ -1,0 +1,168 @@
+"""``robodress demo`` and ``robodress sim``: one task in the twin, with progress and a verdict.
+
+Writes a run folder (see :mod:`robodress.control.runfolder`) and prints the verdict:
+success, the dressing ratios, the failure class and the times.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from robodress.control import runfolder, tasks
+from robodress.control.report import plot_run
+from robodress.control.session import TrialVariation, run_trial
+
+log = logging.getLogger(__name__)
+
+VERDICT_KEYS = (
+    "success",
+    "whole_arm_ratio",
+    "upper_arm_ratio",
+    "failure",
+    "sim_seconds",
+    "wall_seconds",
+)
+
+
+class _Progress:
+    """A progress bar over the action queue, showing the current action and sim time."""
+
+    def __init__(self, task: tasks.Task, enabled: bool) -> None:
+        self.labels = [f"{i}:{a.type}" for i, a in enumerate(task.actions)]
+        self.bar = tqdm(
+            total=len(self.labels),
+            unit="action",
+            disable=not enabled,
+            file=sys.stderr,
+            bar_format="{l_bar}{bar:20}| {n}/{total} [{elapsed}]",
+        )
+        self.current = None
+
+    def __call__(self, tick: int, record: dict[str, Any]) -> None:
+        label = record["action"]
+        if label != self.current:
+            if self.current is not None:
+                self.bar.update(1)
+            self.current = label
+        self.bar.set_description(f"{label:<10} t={record['t']:5.2f} s")
+
+    def close(self, completed: bool) -> None:
+        if completed:
+            self.bar.update(self.bar.total - self.bar.n)
+        self.bar.close()
+
+
+def _video_observer(path: Path | None, quiet: bool):  # noqa: ANN202 - a TickObserver or None
+    if path is None:
+        return None
+    try:
+        from robodress.hal.sim.video import VideoRecorder
+    except ImportError:
+        return None
+    try:
+        return VideoRecorder(path)
+    except Exception as exc:  # noqa: BLE001 - GL backends fail in many ways; report and go on
+        if not quiet:
+            print(f"robodress: no video ({exc}); the run goes on without it", file=sys.stderr)
+        return None
+
+
+def run_in_twin(
+    task_name: str,
+    seed: int = 0,
+    n_vertices: int | None = None,
+    runs_root: Path | None = None,
+    video: str | None = None,
+    viewer: bool = False,
+    studio: bool = False,
+    realtime: bool = False,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Run a task in the twin; returns the verdict (and writes the run folder)."""
+    path = tasks.resolve_task_path(task_name)
+    task = tasks.load_task(path)
+    run_dir = runfolder.new_run_dir(task.name, runs_root)
+    video_path = Path(video) if video else run_dir / "video.mp4"
+    recorder = _video_observer(video_path, quiet)
+    if viewer or studio:
+        from robodress.hal.sim.viewers import open_viewer  # the twin's viewers
+
+        recorder = open_viewer(studio=studio)
+    progress = _Progress(task, enabled=not quiet)
+    if not quiet:
+        print(f"robodress: {task.name} in the MuJoCo twin -> {run_dir}", file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        metrics, ticklog = run_trial(
+            task,
+            path,
+            TrialVariation(n_vertices=n_vertices),
+            seed,
+            run_dir,
+            recorder,
+            realtime,
+            on_tick=progress,
+        )
+    finally:
+        progress.close(completed=True)
+        if recorder is not None:
+            recorder.close()
+    m = metrics.to_json()
+    rig_q = [r for r in ticklog.records if "q" in r]
+    header = next((r["header"] for r in ticklog.records if "header" in r), {})
+    from robodress.model import load_rig
+
+    rig = load_rig(task.rig)
+    plot = plot_run(
+        rig_q,
+        header.get("joints", rig.joint_names),
+        rig.q_min,
+        rig.q_max,
+        m["actions"],
+        run_dir / "plot.png",
+        title=f"{task.name}: " + ("dressed" if m["success"] else f"failed ({m['failure']})"),
+    )
+    summary = {
+        "task": task.name,
+        "task_file": str(path),
+        "seed": seed,
+        **m,
+        "files": {
+            "ticks": "ticks.jsonl",
+            "plot": plot.name,
+            "video": video_path.name if video_path.exists() else None,
+        },
+        "total_wall_seconds": time.perf_counter() - t0,
+    }
+    runfolder.write_summary(run_dir, summary)
+    verdict = {k: m[k] for k in VERDICT_KEYS}
+    verdict["run_dir"] = str(run_dir)
+    if not quiet:
+        _print_verdict(task, m, run_dir, video_path if video_path.exists() else None)
+    return verdict
+
+
+def _print_verdict(task: tasks.Task, m: dict[str, Any], run_dir: Path, video: Path | None) -> None:
+    word = "DRESSED" if m["success"] else f"NOT DRESSED ({m['failure']}: {m['reason']})"
+    lines = [
+        f"verdict: {word}",
+        f"  whole-arm ratio {m['whole_arm_ratio']:.2f}   upper-arm ratio {m['upper_arm_ratio']:.2f}"
+        f"   sleeve on arm {m['sleeve_on_arm_m']:.2f} m",
+        f"  crossed the {task.success.feature}: {m['crossed']}   pierced: {m['pierced']}",
+        f"  safety: {m['safety_violations']} speed violations "
+        f"(max {m['max_speed_ratio']:.2f} of the limit), {m['safety_clips']} clipped ticks, "
+        f"min clearance {m['min_clearance_m'] * 1e3:.1f} mm",
+        f"  cloth: peak contact force {m['peak_contact_force_n']:.2f} N "
+        f"({m['seconds_above_2n']:.2f} s above 2 N), peak stretch {m['peak_stretch_ratio']:.2f}",
+        f"  time: {m['sim_seconds']:.1f} s simulated in {m['wall_seconds']:.1f} s",
+        "  actions: " + ", ".join(f"{a['label']} {a['status']}" for a in m["actions"]),
+        f"  run folder: {run_dir} (ticks.jsonl, summary.json, plot.png"
+        + (", video.mp4)" if video else ")"),
+    ]
+    print("\n".join(lines))

@@ -1,0 +1,386 @@
+"""Turn a task into something that runs: the world, the action queue, a twin trial.
+
+:func:`build_actions` maps task actions onto primitives; :func:`run_trial` builds the
+twin scene for a task, runs the controller and measures the dressing metrics.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robodress.actions.align import Align, limb_capsules
+from robodress.actions.base import ActionContext, ActionPrimitive
+from robodress.actions.grip import Grip, Idle, Release
+from robodress.actions.solvers import SolverCache
+from robodress.actions.track import Track
+from robodress.actions.traverse import Drag, Stretch
+from robodress.cloth import feature_crossed, pierced
+from robodress.control import metrics, tasks
+from robodress.control.controller import Controller, RunResult
+from robodress.control.ticklog import TickLog
+from robodress.control.world import World, capsule_spheres
+from robodress.errors import ConfigError, UnknownNameError
+from robodress.model import MujocoKinematics, RigModel, load_rig
+from robodress.planning import ObstacleSpheres
+
+log = logging.getLogger(__name__)
+
+
+def pose_vector(rig: RigModel, base: np.ndarray, pose: dict[str, float]) -> np.ndarray:
+    """A full joint vector: ``base`` with the named joints of ``pose`` set."""
+    q = base.copy()
+    for name, value in pose.items():
+        q[rig.joint_index(name)] = value
+    return q
+
+
+def check_task(task: tasks.Task, path: Path | None, rig: RigModel, world: World) -> None:
+    """Check the task's names against the rig and the garment; errors name the field."""
+
+    def fail(field_: str, msg: str, choices=None) -> None:
+        raise ConfigError(path, field_, msg, choices)
+
+    for name, pose in task.poses.items():
+        for joint in pose:
+            if joint not in rig.joint_names:
+                fail(f"poses.{name}.{joint}", "unknown joint", rig.joint_names)
+    features = list(world.garment.features) if world.garment is not None else []
+    for i, a in enumerate(task.actions):
+        for attr in ("effector", "anchor"):
+            value = getattr(a, attr, None)
+            if value is not None and value not in rig.effectors and attr == "effector":
+                fail(f"actions[{i}].{attr}", f"unknown effector {value!r}", rig.effectors)
+        for attr in ("feature", "target"):
+            value = getattr(a, attr, None)
+            if value is not None and value not in features:
+                fail(f"actions[{i}].{attr}", f"unknown garment feature {value!r}", features)
+        for node in getattr(a, "along", []):
+            if node not in rig.joint_names and node not in world.body_points:
+                fail(
+                    f"actions[{i}].along",
+                    f"unknown path node {node!r}",
+                    [*rig.joint_names, *world.body_points],
+                )
+
+
+def build_actions(
+    task: tasks.Task, rig: RigModel, solvers: SolverCache, q_start: np.ndarray
+) -> list[ActionPrimitive]:
+    """The task's action queue as primitives."""
+    out: list[ActionPrimitive] = []
+    base = q_start.copy()
+    for i, a in enumerate(task.actions):
+        label = f"{i}:{a.type}"
+        if a.type == "grip":
+            out.append(Grip(label, a.effector, a.feature))
+        elif a.type == "release":
+            out.append(Release(label, a.effector))
+        elif a.type == "idle":
+            out.append(Idle(label, a.seconds))
+        elif a.type == "track":
+            poses = [pose_vector(rig, base, task.poses[p]) for p in a.poses]
+            moved = np.flatnonzero(np.any([np.abs(p - base) > 1e-12 for p in poses], axis=0))
+            joints = np.intersect1d(moved, rig.arm_joint_indices)
+            base = poses[-1]
+            out.append(Track(label, poses, joints if len(joints) else rig.arm_joint_indices))
+        elif a.type == "align":
+            out.append(
+                Align(
+                    label,
+                    a.effector,
+                    a.feature,
+                    a.target,
+                    a.step,
+                    a.timeout,
+                    a.orientation_weight,
+                    solvers,
+                )
+            )
+        elif a.type == "stretch":
+            out.append(Stretch(label, a.effector, a.anchor, a.distance, a.max_seconds, solvers))
+        elif a.type == "drag":
+            out.append(
+                Drag(
+                    label,
+                    a.effector,
+                    a.along,
+                    np.array(a.offset),
+                    a.max_seconds,
+                    solvers,
+                    a.offset_from,
+                )
+            )
+    return out
+
+
+@dataclass
+class TrialMetrics:
+    """What one trial measured (the field's metrics; see :mod:`robodress.control.metrics`)."""
+
+    success: bool
+    failure: str | None
+    reason: str
+    whole_arm_ratio: float
+    upper_arm_ratio: float
+    sleeve_on_arm_m: float
+    crossed: bool
+    pierced: bool
+    safety_violations: int
+    max_speed_ratio: float
+    safety_clips: int
+    min_clearance_m: float
+    peak_contact_force_n: float
+    seconds_above_2n: float
+    peak_stretch_ratio: float
+    sim_seconds: float
+    wall_seconds: float
+    actions: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class TrialObserver:
+    """Collects per-tick measurements the metrics need (contact forces, stretch, clearance)."""
+
+    def __init__(self, backend, rig: RigModel, kin: MujocoKinematics, world: World) -> None:
+        self.backend = backend
+        self.rig = rig
+        self.kin = kin
+        self.world = world
+        garment = world.garment
+        self.edges = garment.edges
+        self.rest = np.linalg.norm(
+            garment.vertices[self.edges[:, 0]] - garment.vertices[self.edges[:, 1]], axis=1
+        )
+        self.peak_force = 0.0
+        self.above_2n = 0.0
+        self.peak_stretch = 1.0
+        self.min_clearance = np.inf
+        self.crossed = False
+        self.ever_pierced = False
+
+    def __call__(self, tick: int, record: dict) -> None:
+        contacts = self.backend.cloth_contacts()
+        force = max(contacts.per_body.values(), default=0.0)
+        self.peak_force = max(self.peak_force, force)
+        if force > 2.0:
+            self.above_2n += self.backend.control_dt
+        vertices, _ = self.backend.live_mesh()
+        if tick % 5 == 0:
+            lengths = np.linalg.norm(
+                vertices[self.edges[:, 0]] - vertices[self.edges[:, 1]], axis=1
+            )
+            self.peak_stretch = max(self.peak_stretch, float(np.max(lengths / self.rest)))
+            self.min_clearance = min(self.min_clearance, self._clearance(np.asarray(record["q"])))
+        if record.get("info", {}).get("crossed"):
+            self.crossed = True
+        if record.get("info", {}).get("pierced"):
+            self.ever_pierced = True
+
+    def _clearance(self, q: np.ndarray) -> float:
+        c = self.kin.min_sphere_clearance(q)
+        obs = self.world.obstacles
+        if len(obs.radii):
+            centers = self.kin.sphere_centers(q)
+            r = self.rig.spheres.radii
+            d = (
+                np.linalg.norm(centers[:, None] - obs.centers[None], axis=2)
+                - r[:, None]
+                - obs.radii
+            )
+            c = min(c, float(d.min()))
+        return float(c)
+
+
+def polyline_points(
+    names: list[str], kin: MujocoKinematics, q: np.ndarray, world: World
+) -> np.ndarray:
+    """World points of joint anchors (rig) or body points (scene), in order."""
+    pts = []
+    for name in names:
+        if name in kin.rig.joint_names:
+            pts.append(kin.joint_anchor(q, name))
+        else:
+            pts.append(world.body_point(name))
+    return np.array(pts)
+
+
+def final_metrics(
+    task: tasks.Task,
+    run: RunResult,
+    observer: TrialObserver,
+    ticklog: TickLog,
+    backend,
+    ctx: ActionContext,
+) -> TrialMetrics:
+    """The trial's metrics from its end state and its tick log."""
+    state = backend.read_state()
+    vertices, edges = backend.live_mesh()
+    loop = ctx.world.garment.feature(task.success.feature).loop
+    feature_pts = vertices[loop]
+    poly = polyline_points(task.success.limb, ctx.kin, state.q, ctx.world)
+    whole = metrics.whole_arm_ratio(feature_pts, poly)
+    upper = metrics.upper_arm_ratio(feature_pts, poly)
+    on_arm = metrics.sleeve_on_arm(feature_pts, poly)
+    # The arm passes through the armhole's polygon at the end: some limb segment crosses it.
+    through = any(feature_crossed(feature_pts, a, b) for a, b in zip(poly[:-1], poly[1:]))
+    capsules = [(p0, p1, r) for _, p0, p1, r in backend.capsules_world()]
+    pierced_now = pierced(vertices, edges, capsules)
+    was_pierced = observer.ever_pierced or pierced_now
+    ticks = [r for r in ticklog.records if "q" in r]
+    q_meas = np.array([r["q"] for r in ticks]) if ticks else np.zeros((0, ctx.rig.nq))
+    speeds = metrics.speed_report(q_meas, backend.limits.v_max, backend.control_dt)
+    failure, reason = run.failure, run.reason
+    aligned = observer.crossed or not any(a.type == "align" for a in task.actions)
+    if failure is None:
+        if was_pierced:
+            failure, reason = "pierced", "a cloth edge ran through a limb"
+        elif task.success.require_crossing and not aligned:
+            failure, reason = "miss", "the hand never crossed the feature"
+        elif whole < task.success.min_whole_arm_ratio:
+            failure = "caught"
+            reason = f"whole-arm ratio {whole:.2f} < {task.success.min_whole_arm_ratio:.2f}"
+        elif task.success.require_crossing and not through:
+            failure, reason = "caught", "the arm does not pass through the feature at the end"
+    return TrialMetrics(
+        success=failure is None,
+        failure=failure,
+        reason=reason,
+        whole_arm_ratio=whole,
+        upper_arm_ratio=upper,
+        sleeve_on_arm_m=on_arm,
+        crossed=observer.crossed,
+        pierced=was_pierced,
+        safety_violations=speeds.violations,
+        max_speed_ratio=speeds.max_ratio,
+        safety_clips=run.clips,
+        min_clearance_m=float(observer.min_clearance),
+        peak_contact_force_n=observer.peak_force,
+        seconds_above_2n=observer.above_2n,
+        peak_stretch_ratio=observer.peak_stretch,
+        sim_seconds=run.sim_seconds,
+        wall_seconds=run.wall_seconds,
+        actions=[asdict(o) for o in run.outcomes],
+    )
+
+
+@dataclass
+class TrialVariation:
+    """Randomised variation of a trial (the evaluation's axes)."""
+
+    n_vertices: int | None = None
+    garment_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    garment_yaw_deg: float = 0.0
+    friction_scale: float = 1.0
+    stiffness_scale: float = 1.0
+
+
+def scene_params(
+    task: tasks.Task, variation: TrialVariation, q_start: np.ndarray
+) -> dict[str, Any]:
+    g = task.garment
+    params: dict[str, Any] = {
+        "scene": task.scene,
+        "n_vertices": variation.n_vertices or g.n_vertices,
+        "radius": g.radius,
+        "length": g.length,
+        "mass": g.mass,
+        "friction": g.friction * variation.friction_scale,
+        "edge_solref": g.edge_solref / variation.stiffness_scale,
+        "q_start": tuple(float(x) for x in q_start),
+    }
+    return params
+
+
+def world_from_scene(scene, rig: RigModel) -> World:
+    """The controller's view of a twin scene."""
+    world = World(garment=scene.garment)
+    world.body_points = {f"mannequin_{k}": np.asarray(v) for k, v in scene.body_points.items()}
+    caps = [(c.p0, c.p1, c.radius) for c in scene.body_capsules]
+    world.body_capsules = caps
+    if caps:
+        centers, radii = capsule_spheres(caps)
+        world.obstacles = ObstacleSpheres(centers, radii)
+    return world
+
+
+def run_trial(
+    task: tasks.Task,
+    task_path: Path | None = None,
+    variation: TrialVariation | None = None,
+    seed: int = 0,
+    run_dir: Path | None = None,
+    video=None,
+    realtime: bool = False,
+    on_tick: Callable[[int, dict], None] | None = None,
+    rig: RigModel | None = None,
+) -> tuple[TrialMetrics, TickLog]:
+    """Run one trial of ``task`` in the twin and measure it."""
+    from robodress.hal.sim import SimBackend, build_scene  # noqa: PLC0415
+
+    if task.cloth_source == "camera":
+        raise ConfigError(
+            task_path,
+            "cloth_source",
+            "camera needs the perception layer, which "
+            "this version does not have yet; use cloth_source: sim",
+            ["sim"],
+        )
+    variation = variation or TrialVariation()
+    rig = rig or load_rig(task.rig)
+    q_start = pose_vector(rig, rig.home, task.poses[task.start_pose])
+    scene = build_scene(scene_params(task, variation, q_start), rig=rig)
+    world = world_from_scene(scene, rig)
+    check_task(task, task_path, rig, world)
+    solvers = SolverCache(rig, max_obstacles=len(world.obstacles.radii))
+    actions = build_actions(task, rig, solvers, scene.q_start)
+    ticklog = TickLog(run_dir / "ticks.jsonl" if run_dir else None)
+    ticklog.write(
+        {
+            "header": {
+                "task": task.name,
+                "rig": str(rig.path),
+                "joints": rig.joint_names,
+                "dt": rig.control_dt,
+                "seed": seed,
+                "variation": asdict(variation),
+            }
+        }
+    )
+    backend = SimBackend(scene, realtime=realtime, video=video)
+    rng = np.random.default_rng(seed)
+    kin = MujocoKinematics(rig)
+    try:
+        with backend:
+            ctx = ActionContext(backend, rig, kin, world, rng)
+            observer = TrialObserver(backend, rig, kin, world)
+
+            def hook(tick: int, record: dict) -> None:
+                observer(tick, record)
+                if on_tick is not None:
+                    on_tick(tick, record)
+
+            run = Controller(ctx, ticklog, realtime=realtime, on_tick=hook).run(actions)
+            result = final_metrics(task, run, observer, ticklog, backend, ctx)
+    finally:
+        ticklog.close()
+    return result, ticklog
+
+
+__all__ = [
+    "TrialMetrics",
+    "TrialVariation",
+    "UnknownNameError",
+    "build_actions",
+    "check_task",
+    "limb_capsules",
+    "pose_vector",
+    "run_trial",
+]

@@ -1,0 +1,215 @@
+"""Task files: what to dress, with which rig and scene, and the action queue.
+
+A task is a YAML file (``sim/tasks/*.yaml``); every command that takes a task
+accepts a shipped task's name (``sleeve``) or a path. Validation errors name the
+file, the action's index and the field, and nothing moves.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from robodress.errors import ConfigError
+
+TASKS_DIR = Path(__file__).resolve().parents[2] / "sim" / "tasks"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class GarmentSpec(_Strict):
+    """The garment to generate (sizes in metres)."""
+
+    kind: Literal["sleeve"] = "sleeve"
+    radius: float = Field(0.06, gt=0.02, lt=0.3)
+    length: float = Field(0.45, gt=0.1, lt=1.5)
+    n_vertices: int = Field(528, ge=200, le=8000)
+    interior_depth: float = Field(0.09, gt=0.0, lt=0.5)
+    friction: float = Field(0.5, ge=0.0, le=2.0)
+    edge_solref: float = Field(0.01, gt=0.0, le=0.1)
+    mass: float = Field(0.03, gt=0.0, le=2.0)
+
+
+class GripSpec(_Strict):
+    """A grip declared at scene build time (simulator equalities exist from compile time)."""
+
+    effector: str
+    feature: str
+    arc_deg: float = Field(120.0, gt=0.0, le=360.0)
+
+
+class GripAction(_Strict):
+    type: Literal["grip"]
+    effector: str
+    feature: str
+
+
+class ReleaseAction(_Strict):
+    type: Literal["release"]
+    effector: str
+
+
+class IdleAction(_Strict):
+    type: Literal["idle"]
+    seconds: float = Field(gt=0.0, le=60.0)
+
+
+class TrackAction(_Strict):
+    """Move to named poses (keyframes) or follow a reference trajectory file."""
+
+    type: Literal["track"]
+    poses: list[str] = Field(min_length=1)
+    plan: bool = True
+
+
+class AlignAction(_Strict):
+    """The seed's cloth-aware alignment of an effector with a feature."""
+
+    type: Literal["align"]
+    effector: str
+    feature: str = Field(description="the loop the limb must pass (success test)")
+    target: str = Field(description="the interior loop that is the geodesic source")
+    step: float = Field(0.007, gt=0.0, le=0.03, description="[m] per tick")
+    timeout: float = Field(8.0, gt=0.0, le=120.0, description="[s]")
+    orientation_weight: float = Field(0.05, ge=0.0)
+
+
+class StretchAction(_Strict):
+    """Straighten a limb into the tube, anchored on the part that holds the garment."""
+
+    type: Literal["stretch"]
+    effector: str
+    anchor: str = Field(description="site held fixed (the clamp holding the garment)")
+    distance: float = Field(gt=0.0, le=1.0, description="[m] along anchor -> effector")
+    max_seconds: float = Field(20.0, gt=0.0)
+
+
+class DragAction(_Strict):
+    """Drag the garment with one effector along a limb (path nodes off its surface)."""
+
+    type: Literal["drag"]
+    effector: str
+    along: list[str] = Field(min_length=1, description="joint anchors, e.g. r_wrist_pitch")
+    offset: list[float] = Field(default=[0.0, 0.0, 0.0], min_length=3, max_length=3)
+    offset_from: str | None = Field(
+        None, description="add the offset from this feature's centroid to the effector at the start"
+    )
+    max_seconds: float = Field(30.0, gt=0.0)
+
+
+Action = Annotated[
+    GripAction
+    | ReleaseAction
+    | IdleAction
+    | TrackAction
+    | AlignAction
+    | StretchAction
+    | DragAction,
+    Field(discriminator="type"),
+]
+
+
+class SuccessSpec(_Strict):
+    """What counts as a dressed limb at the end of the task."""
+
+    feature: str = "armhole"
+    limb: list[str] = Field(
+        default=["r_wrist_pitch", "r_elbow", "r_shoulder_pitch"],
+        description="joints whose anchors make the wrist-elbow-shoulder polyline",
+    )
+    min_whole_arm_ratio: float = Field(0.8, ge=0.0, le=1.0)
+    require_crossing: bool = True
+
+
+class Task(_Strict):
+    """One dressing task."""
+
+    name: str
+    description: str = ""
+    rig: str | None = Field(None, description="rig MJCF path; the reference rig when absent")
+    scene: Literal["sleeve", "assist"]
+    garment: GarmentSpec = GarmentSpec()
+    grips: list[GripSpec] = []
+    cloth_source: Literal["sim", "camera"] = "sim"
+    start_pose: str = Field(description="a key of `poses`: the pose the scene is built in")
+    poses: dict[str, dict[str, float]] = Field(description="named poses: joint -> [rad]")
+    actions: list[Action] = Field(min_length=1)
+    success: SuccessSpec = SuccessSpec()
+
+    @model_validator(mode="after")
+    def _poses_exist(self) -> Task:
+        if self.start_pose not in self.poses:
+            raise ValueError(f"start_pose {self.start_pose!r} is not in poses {sorted(self.poses)}")
+        for i, action in enumerate(self.actions):
+            for pose in getattr(action, "poses", []):
+                if pose not in self.poses:
+                    raise ValueError(
+                        f"actions[{i}] names pose {pose!r}; poses are {sorted(self.poses)}"
+                    )
+        return self
+
+
+def shipped_tasks() -> list[str]:
+    """Names of the tasks shipped in ``sim/tasks``."""
+    return sorted(p.stem for p in TASKS_DIR.glob("*.yaml"))
+
+
+def resolve_task_path(name_or_path: str | Path) -> Path:
+    """A shipped task's file from its name, or the given path."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise ConfigError(path, None, "no such task file")
+        return path
+    shipped = TASKS_DIR / f"{name_or_path}.yaml"
+    if not shipped.is_file():
+        raise ConfigError(None, "task", f"unknown task {str(name_or_path)!r}", shipped_tasks())
+    return shipped
+
+
+def _field_path(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in {"grip", "release", "idle", "track", "align", "stretch", "drag"} and out:
+            continue  # the discriminator's tag, not a field
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def load_task(name_or_path: str | Path) -> Task:
+    """Load and validate a task.
+
+    Raises:
+        ConfigError: Missing file, bad YAML, or a field that does not validate; the message
+            names the file, the action's index and the field.
+    """
+    path = resolve_task_path(name_or_path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(path, None, f"not valid YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(path, None, "a task file is a mapping of fields")
+    try:
+        return Task.model_validate(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = _field_path(tuple(err["loc"]))
+        msg = err["msg"]
+        if err["type"] == "union_tag_invalid":
+            msg = "unknown action type"
+            raise ConfigError(
+                path,
+                field + ".type",
+                msg,
+                ["align", "drag", "grip", "idle", "release", "stretch", "track"],
+            ) from None
+        raise ConfigError(path, field or None, msg) from None

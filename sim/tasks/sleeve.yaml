@@ -1,0 +1,36 @@
+# Dress the rig's right arm with a sleeve held open by the left clamp.
+# The clamp holds a 120-degree arc of the armhole rim (declared at scene build time);
+# the right hand moves above and outside the opening, aligns with the interior target
+# ring 9 cm inside the sleeve, stretches down the sleeve anchored on the clamp, then the
+# clamp drags the armhole up the arm to the shoulder and lets go.
+name: sleeve
+description: Right arm into a sleeve held by the left clamp (reference rig).
+scene: sleeve
+garment: {kind: sleeve, radius: 0.06, length: 0.45, n_vertices: 528, interior_depth: 0.09}
+grips:
+  - {effector: l_clamp, feature: armhole, arc_deg: 120}
+cloth_source: sim
+start_pose: start
+poses:
+  start:
+    {l_shoulder_pitch: 0.97, l_shoulder_roll: -0.126, l_shoulder_yaw: -1.26, l_elbow: 1.202,
+     l_wrist_pitch: -0.75, l_wrist_roll: 0.962, l_clamp: 0.0,
+     r_shoulder_pitch: 0.0, r_shoulder_roll: 0.2, r_shoulder_yaw: 0.0, r_elbow: 0.3,
+     r_wrist_pitch: 0.0, r_wrist_roll: 0.0}
+  # Hand above and outside the opening, pointing forward, inward and down into it.
+  pre_align:
+    {r_shoulder_pitch: 0.998, r_shoulder_roll: -0.157, r_shoulder_yaw: 0.724, r_elbow: 1.293,
+     r_wrist_pitch: -1.6, r_wrist_roll: 0.0}
+actions:
+  - {type: track, poses: [pre_align]}
+  - {type: align, effector: r_hand, feature: armhole, target: armhole_target, step: 0.007,
+     timeout: 8.0}
+  - {type: stretch, effector: r_hand, anchor: l_clamp, distance: 0.08}
+  - {type: drag, effector: l_clamp, along: [r_wrist_pitch, r_elbow, r_shoulder_pitch],
+     offset_from: armhole}
+  - {type: release, effector: l_clamp}
+  - {type: idle, seconds: 1.0}
+success:
+  feature: armhole
+  limb: [r_wrist_pitch, r_elbow, r_shoulder_pitch]
+  min_whole_arm_ratio: 0.8
