@@ -123,19 +123,26 @@ def piercing_edges(
     Returns:
         Sorted unique edge indices. Shape (j,).
     """
-    v = np.asarray(vertices, dtype=np.float64)
+    vt = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)  # (3, n)
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    a, b = v[e[:, 0]], v[e[:, 1]]
-    found = []
+    a, b = vt.take(e[:, 0], axis=1), vt.take(e[:, 1], axis=1)  # (3, e)
+    mid = 0.5 * (a + b)
+    half = 0.5 * np.sqrt(_dot(b - a, b - a))
+    found = [np.empty(0, dtype=np.int64)]
     for p0, p1, radius in capsules:
-        c0 = np.asarray(p0, dtype=np.float64).reshape(3)
-        c1 = np.asarray(p1, dtype=np.float64).reshape(3)
-        outside = (_point_segment_distance(a, c0, c1) >= radius) & (
-            _point_segment_distance(b, c0, c1) >= radius
+        c0 = np.asarray(p0, dtype=np.float64).reshape(3, 1)
+        c1 = np.asarray(p1, dtype=np.float64).reshape(3, 1)
+        # an edge can come within radius of the axis only if its midpoint is that close
+        near = np.flatnonzero(_point_segment_distance(mid, c0, c1) < radius + half)
+        if len(near) == 0:
+            continue
+        na, nb = a[:, near], b[:, near]
+        outside = (_point_segment_distance(na, c0, c1) >= radius) & (
+            _point_segment_distance(nb, c0, c1) >= radius
         )
-        through = outside & (segment_distance(a, b, c0, c1) < radius)
-        found.append(np.flatnonzero(through))
-    return np.unique(np.concatenate(found)) if found else np.empty(0, dtype=np.int64)
+        through = outside & (segment_distance(na.T, nb.T, c0[:, 0], c1[:, 0]) < radius)
+        found.append(near[through])
+    return np.unique(np.concatenate(found))
 
 
 def pierced(vertices: ArrayLike, edges: ArrayLike, capsules: Sequence[Capsule]) -> bool:
@@ -143,13 +150,21 @@ def pierced(vertices: ArrayLike, edges: ArrayLike, capsules: Sequence[Capsule]) 
     return bool(len(piercing_edges(vertices, edges, capsules)))
 
 
+def _dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Row-wise dot products of coordinate-major arrays (3, k). Shape (k,)."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
 def _point_segment_distance(
     p: NDArray[np.float64], c0: NDArray[np.float64], c1: NDArray[np.float64]
 ) -> NDArray[np.float64]:
+    """Distance of points p (3, k) to the segment c0-c1 (each (3, 1)) [m]. Shape (k,)."""
     d = c1 - c0
-    dd = float(d @ d)
-    t = np.clip((p - c0) @ d / dd, 0.0, 1.0) if dd > 0.0 else np.zeros(len(p))
-    return np.linalg.norm(p - (c0 + t[:, None] * d), axis=1)
+    dd = float(_dot(d, d)[0])
+    r = p - c0
+    t = np.minimum(np.maximum(_dot(r, d) / dd, 0.0), 1.0) if dd > 0.0 else 0.0
+    q = r - t * d
+    return np.sqrt(_dot(q, q))
 
 
 def segment_distance(
