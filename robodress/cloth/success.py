@@ -107,18 +107,28 @@ def dressed_ratio(feature_points: ArrayLike, polyline: ArrayLike) -> float:
     return float(np.clip(limb_progress(feature_points, line) / total, 0.0, 1.0))
 
 
+PIERCE_DEPTH = 0.01  # [m] how far inside a capsule's surface an edge must pass to pierce it
+
+
 def piercing_edges(
-    vertices: ArrayLike, edges: ArrayLike, capsules: Sequence[Capsule]
+    vertices: ArrayLike,
+    edges: ArrayLike,
+    capsules: Sequence[Capsule],
+    depth: float = PIERCE_DEPTH,
 ) -> NDArray[np.int64]:
     """Indices of cloth edges that run through a capsule.
 
     An edge runs through when both its ends are outside the capsule but the segment
-    comes closer to the capsule's axis than its radius.
+    passes at least ``depth`` inside its surface (closer to the axis than
+    ``radius - depth``). Cloth lying on a limb does not count: its straight edges cut
+    the curved surface by a few millimetres (a 2 cm edge on a 3.5 cm radius sags
+    1.5 mm), and contact lets them sink a little further.
 
     Args:
         vertices: Cloth positions, world [m]. Shape (n, 3).
         edges: Vertex index pairs. Shape (e, 2).
         capsules: Each (p0 (3,), p1 (3,), radius [m]), the axis from p0 to p1.
+        depth: How far inside the surface an edge must pass to count [m].
 
     Returns:
         Sorted unique edge indices. Shape (j,).
@@ -140,14 +150,17 @@ def piercing_edges(
         outside = (_point_segment_distance(na, c0, c1) >= radius) & (
             _point_segment_distance(nb, c0, c1) >= radius
         )
-        through = outside & (segment_distance(na.T, nb.T, c0[:, 0], c1[:, 0]) < radius)
+        core = max(radius - depth, 0.0)
+        through = outside & (segment_distance(na.T, nb.T, c0[:, 0], c1[:, 0]) < core)
         found.append(near[through])
     return np.unique(np.concatenate(found))
 
 
-def pierced(vertices: ArrayLike, edges: ArrayLike, capsules: Sequence[Capsule]) -> bool:
+def pierced(
+    vertices: ArrayLike, edges: ArrayLike, capsules: Sequence[Capsule], depth: float = PIERCE_DEPTH
+) -> bool:
     """Whether any cloth edge runs through any capsule (see :func:`piercing_edges`)."""
-    return bool(len(piercing_edges(vertices, edges, capsules)))
+    return bool(len(piercing_edges(vertices, edges, capsules, depth)))
 
 
 def _dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
