@@ -37,6 +37,10 @@ class PlannerSettings:
         corner_rounds: Rounds of corner cutting.
         margin: Required clearance between spheres [m].
         resolution: Edge-check resolution near contact [rad] (see :mod:`.motion`).
+        endpoint_tolerance: A start or goal may overlap by this much [m] (an IK keyframe on
+            an active sphere constraint, re-checked by the IK to 1e-4 m); the path then
+            first leaves the overlap along a short segment that never deepens it.
+        joint_tolerance: A start or goal may lie this far outside a joint limit [rad].
     """
 
     step: float = 0.4
@@ -47,6 +51,8 @@ class PlannerSettings:
     corner_rounds: int = 4
     margin: float = 0.0
     resolution: float = DEFAULT_RESOLUTION
+    endpoint_tolerance: float = 1e-4
+    joint_tolerance: float = 1e-6
 
 
 @dataclass(frozen=True)
@@ -132,16 +138,11 @@ def plan_path(
             PlanStatus.INVALID_INPUT.value, f"the goal moves joints {held.tolist()} not planned for"
         )
     checker, motion = make_checker(rig, q_start, joints, obstacles, settings)
-    a, b = q_start[joints], q_goal[joints]
-    for q, status, what in (
-        (a, PlanStatus.START_INVALID, "start"),
-        (b, PlanStatus.GOAL_INVALID, "goal"),
-    ):
-        if not checker.in_limits(q[None])[0]:
-            raise PlanningError(status.value, f"the {what} is outside the joint limits")
+    a = _endpoint(checker, q_start[joints], settings, rng, PlanStatus.START_INVALID, "start")
+    b = _endpoint(checker, q_goal[joints], settings, rng, PlanStatus.GOAL_INVALID, "goal")
     result = rrt_connect(
-        a,
-        b,
+        a[-1],
+        b[-1],
         sample=lambda g: g.uniform(checker.lower, checker.upper),
         is_valid=motion.is_valid,
         valid_prefix=motion.valid_prefix,
@@ -153,8 +154,44 @@ def plan_path(
         clock=clock,
     )
     sub = smooth_path(result.path, motion, rng, settings)
-    sub[0], sub[-1] = a, b
+    sub = np.concatenate([a[:-1], sub, b[:-1][::-1]])
+    sub[0], sub[-1] = q_start[joints], q_goal[joints]
     return JointPath(checker.full(sub), joints, result.nodes, path_length(result.path))
+
+
+def _endpoint(
+    checker: SphereChecker,
+    q: np.ndarray,
+    settings: PlannerSettings,
+    rng: np.random.Generator,
+    status: PlanStatus,
+    what: str,
+) -> np.ndarray:
+    """The endpoint itself (shape (1, d)) or, when it overlaps within tolerance, [q, q_free].
+
+    q_free is a nearby valid configuration reached along a segment on which the overlap
+    never gets deeper than at ``q`` and the limits hold within ``joint_tolerance``.
+    """
+    tol_q = settings.joint_tolerance
+    inside = np.all((q >= checker.lower - tol_q) & (q <= checker.upper + tol_q))
+    clear = float(checker.min_clearance(q[None])[0])
+    if not inside:
+        raise PlanningError(status.value, f"the {what} is outside the joint limits")
+    if clear < -settings.endpoint_tolerance:
+        raise PlanningError(status.value, f"the {what} is in collision ({clear:.2e} m)")
+    if clear >= 0.0 and checker.in_limits(q[None])[0]:
+        return q[None].copy()
+    for radius in (0.002, 0.005, 0.01, 0.02, 0.05):
+        cand = np.clip(
+            q + rng.uniform(-radius, radius, size=(32, len(q))), checker.lower, checker.upper
+        )
+        cand = cand[np.argsort(np.linalg.norm(cand - q, axis=1))]
+        for c in cand[checker.is_valid(cand)]:
+            n = max(2, int(np.ceil(np.abs(c - q).max() / 1e-3)) + 1)
+            line = q + np.linspace(0.0, 1.0, n)[:, None] * (c - q)
+            if checker.min_clearance(line).min() >= min(clear, 0.0) - 1e-12:
+                return np.stack([q, c])
+    raise PlanningError(status.value, f"the {what} overlaps ({clear:.2e} m) with no way out")
 
 
 def smooth_path(

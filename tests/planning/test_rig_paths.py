@@ -1,9 +1,8 @@
 """Planned paths on the reference rig: collision-free by an independent MuJoCo check."""
 
-import mujoco
 import numpy as np
 import pytest
-from plan_helpers import dense
+from plan_helpers import dense, mujoco_min_distance
 
 from robodress.errors import PlanningError
 from robodress.planning import ObstacleSpheres, PlannerSettings, PlanStatus, plan_path
@@ -14,34 +13,6 @@ MANNEQUIN = ObstacleSpheres(
     np.array([[0.42, 0.25, 1.0], [0.42, 0.15, 1.0], [0.42, 0.05, 1.0], [0.42, -0.05, 1.0]]),
     np.full(4, 0.05),
 )
-
-
-def with_obstacles(rig, obstacles):
-    """The rig's model plus the obstacle spheres as a static body appended last."""
-    spec = mujoco.MjSpec.from_file(str(rig.path))
-    body = spec.worldbody.add_body(name="mannequin")
-    for c, r in zip(obstacles.centers, obstacles.radii):
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0], pos=c)
-    m = spec.compile()
-    first = m.body_geomadr[m.nbody - 1]
-    return m, list(range(first, first + len(obstacles.radii)))
-
-
-def mujoco_min_distance(rig, Q, obstacles=None):
-    """Smallest mj_geomDistance over the rig's sphere pairs (+ obstacles) at each state."""
-    if obstacles is None:
-        m, obs = rig.mj_model, []
-    else:
-        m, obs = with_obstacles(rig, obstacles)
-    d = mujoco.MjData(m)
-    g = [int(x) for x in rig.spheres.geom_ids]
-    pairs = [(g[i], g[j]) for i, j in rig.spheres.pairs] + [(a, o) for a in g for o in obs]
-    out = np.empty(len(Q))
-    for k, q in enumerate(Q):
-        d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
-        out[k] = min(mujoco.mj_geomDistance(m, d, a, b, 1.0, None) for a, b in pairs)
-    return out
 
 
 def pick(queries, dim, kind):
@@ -154,3 +125,38 @@ def test_bad_input(rig, queries):
     assert err.value.status == PlanStatus.INVALID_INPUT
     with pytest.raises(PlanningError):
         plan_path(rig, q["q_start"], q["q_goal"], joints=np.arange(6))  # no generator
+
+
+def touching(checker, a, b, depth):
+    """The point on a -> b where the clearance first reaches -depth (by bisection)."""
+    line = dense(np.stack([a, b]))
+    k = int(np.flatnonzero(checker.min_clearance(line) < 0)[0])
+    lo, hi = line[k - 1], line[k]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if checker.min_clearance(mid[None])[0] > -depth:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def test_start_overlapping_within_tolerance_leaves_without_going_deeper(rig, queries):
+    q = pick(queries, 6, "torso")
+    j = q["joints"]
+    checker, _ = make_checker(rig, q["q_start"], j)
+    start = q["q_start"].copy()
+    start[j] = touching(checker, q["q_start"][j], q["q_goal"][j], 5e-5)
+    depth = checker.min_clearance(start[j][None])[0]
+    assert -1e-4 < depth < 0
+    path = plan_path(rig, start, q["q_goal"], joints=j, rng=np.random.default_rng(0))
+    assert np.array_equal(path.q[0], start)
+    assert checker.min_clearance(dense(path.q[:, j], 0.001)).min() >= depth - 1e-12
+    assert checker.is_valid(path.q[1:, j]).all()
+    line = dense(np.stack([q["q_start"][j], q["q_goal"][j]]))
+    deep = q["q_start"].copy()
+    deep[j] = line[np.argmin(checker.min_clearance(line))]
+    assert checker.min_clearance(deep[j][None])[0] < -1e-4
+    with pytest.raises(PlanningError) as err:
+        plan_path(rig, deep, q["q_goal"], joints=j, rng=np.random.default_rng(0))
+    assert err.value.status == PlanStatus.START_INVALID
