@@ -112,8 +112,8 @@ def rasterise(
     # expand row spans to pixels
     count = np.maximum(u_hi - u_lo + 1, 0)
     total = int(count.sum())
-    entry = np.repeat(np.arange(len(count)), count)
-    u = np.arange(total) - np.repeat(np.cumsum(count) - count - u_lo, count)
+    entry = np.arange(len(count)).repeat(count)
+    u = np.arange(total) - (count.cumsum() - count - u_lo).repeat(count)
     centres = pixel_centres(res)
     yv = centres.take(v)
     row_w = w[0].take(combo) + w[2].take(combo) * yv
@@ -200,8 +200,9 @@ def _boxes(
 
     t_st = _nz(facing & ~whole)
     if len(t_st):
-        corners = np.stack([fc.take(fk.take(t_st), axis=1) for fk in (f0, f1, f2)])
-        corners = corners.reshape(3, 6, 3, -1).transpose(2, 0, 1, 3).reshape(3, 3, -1)
+        corners = fc.take(np.concatenate([f0.take(t_st), f1.take(t_st), f2.take(t_st)]), axis=1)
+        # (face, coordinate, corner, s) -> (coordinate, corner, face-major pair)
+        corners = corners.reshape(6, 3, 3, -1).transpose(1, 2, 0, 3).reshape(3, 3, -1)
         seen = _nz((corners[0] > _EPS_Z).any(axis=0))  # (face, triangle) with a corner ahead
         s_lo, s_hi = _clipped_boxes(corners.take(seen, axis=2))
         tri = np.concatenate([tri, t_st.take(seen % len(t_st))])
@@ -220,8 +221,8 @@ def _boxes(
 def _pixel_range(lo: FloatArray, hi: FloatArray, res: int) -> tuple[IntArray, IntArray]:
     """First and last pixel index whose centre lies in [lo, hi] (image coordinates)."""
     half = 0.5 * res
-    first = np.ceil((np.clip(lo, -2.0, 2.0) + 1.0) * half - 0.5).astype(np.int64)
-    last = np.floor((np.clip(hi, -2.0, 2.0) + 1.0) * half - 0.5).astype(np.int64)
+    first = np.ceil(lo.clip(-2.0, 2.0) * half + (half - 0.5)).astype(np.int64)
+    last = np.floor(hi.clip(-2.0, 2.0) * half + (half - 0.5)).astype(np.int64)
     return first, last
 
 
@@ -260,8 +261,8 @@ def _row_spans(
         (u_hi < u_lo when the row misses the triangle). Shape (r,).
     """
     rows = v1 - v0 + 1
-    combo = np.repeat(np.arange(len(rows)), rows)
-    v = np.arange(int(rows.sum())) - np.repeat(np.cumsum(rows) - rows - v0, rows)
+    combo = np.arange(len(rows)).repeat(rows)
+    v = np.arange(int(rows.sum())) - (rows.cumsum() - rows - v0).repeat(rows)
     y = pixel_centres(res).take(v)
     cc = coef.take(combo, axis=1)  # (9, r)
     b = cc[1::3]
@@ -270,7 +271,7 @@ def _row_spans(
         bound = -rest / b
     lo = np.where(b < 0.0, bound, -np.inf).max(axis=0)
     hi = np.where(b > 0.0, bound, np.inf).min(axis=0)
-    lo[((b == 0.0) & (rest > 0.0)).any(axis=0)] = np.inf
+    lo[((b == 0.0) & (rest > 0.0)).any(axis=0)] = np.inf  # a row wholly outside an edge
     first, last = _pixel_range(lo, hi, res)
     u_lo = np.maximum(first, u0.take(combo))
     u_hi = np.minimum(last, u1.take(combo))

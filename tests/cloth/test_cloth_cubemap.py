@@ -124,3 +124,30 @@ def test_pick_goal_equals_cubemap_pick(tube):
         full = render_cubemap(tl.rest_positions, tl.faces, values, eye, rot).pick()
         assert (fast.face, fast.pixel, fast.value) == (full.face, full.pixel, full.value)
         np.testing.assert_allclose(fast.point, full.point, atol=1e-12)
+
+
+def test_axis_aligned_plate_degenerate_edges():
+    # a flat grid seen straight on: edge functions with zero slope and pixel centres on
+    # shared edges; a linear value field makes either triangle of a tie give the same value
+    xs, ys = np.meshgrid(np.linspace(-0.3, 0.3, 7), np.linspace(-0.3, 0.3, 7))
+    v = np.stack([xs.ravel(), ys.ravel(), np.full(49, -0.1)], axis=1)
+    f = []
+    for j in range(6):
+        for i in range(6):
+            a = 7 * j + i
+            f += [[a, a + 1, a + 8], [a, a + 8, a + 7]]
+    f = np.array(f)
+    values = v[:, 0] + 2.0 * v[:, 1]
+    dirs = pixel_directions(np.eye(3), 8).reshape(-1, 3)
+    # exact coverage: the ray meets z = -0.1 inside the plate
+    t = np.where(dirs[:, 2] < 0, -0.1 / np.where(dirs[:, 2] < 0, dirs[:, 2], -1.0), np.inf)
+    pts = dirs * t[:, None]
+    inside = (np.abs(pts[:, 0]) <= 0.3) & (np.abs(pts[:, 1]) <= 0.3) & np.isfinite(t)
+    for cull in (False, True):
+        cube = render_cubemap(v, f, values, [0.0, 0.0, 0.0], np.eye(3), res=8, cull_back_faces=cull)
+        hit = cube.triangle.reshape(-1) >= 0
+        np.testing.assert_array_equal(hit, inside)
+        np.testing.assert_allclose(cube.depth.reshape(-1)[hit], t[hit], rtol=1e-12)
+        np.testing.assert_allclose(
+            cube.value.reshape(-1)[hit], pts[hit, 0] + 2 * pts[hit, 1], atol=1e-12
+        )
