@@ -49,6 +49,8 @@ class GoalPick:
         value: Its interpolated value (the geodesic distance [m]).
         face: Cube face index 0..5 (see :data:`FACE_BASES`).
         pixel: (u, v) pixel on that face.
+        triangle: Index of the triangle hit in the rendered faces (for the two-layer
+            mesh, ``two_layer.face_layer[triangle]`` tells inner, outer or rim).
     """
 
     direction: NDArray[np.float64]
@@ -56,6 +58,7 @@ class GoalPick:
     value: float
     face: int
     pixel: tuple[int, int]
+    triangle: int = -1
 
 
 @dataclass(frozen=True)
@@ -96,7 +99,7 @@ class CubeMap:
         face, v, u = (int(i) for i in np.unravel_index(flat, self.value.shape))
         direction = pixel_direction(self.rotation, self.res, face, u, v)
         point = self.eye + float(self.depth[face, v, u]) * direction
-        return GoalPick(direction, point, value, face, (u, v))
+        return GoalPick(direction, point, value, face, (u, v), int(self.triangle[face, v, u]))
 
 
 def pixel_direction(
@@ -192,7 +195,8 @@ def pick_goal(
     face, v, u = pixel // (res * res), (pixel // res) % res, pixel % res
     direction = pixel_direction(rot, res, face, u, v)
     depth = float(hits.t[best]) * float(_ray_lengths(res)[pixel])
-    return GoalPick(direction, eye + depth * direction, value, face, (u, v))
+    tri = int(hits.tri[best])
+    return GoalPick(direction, eye + depth * direction, value, face, (u, v), tri)
 
 
 def _render(

@@ -105,6 +105,7 @@ def test_alignment_goal_from_outside_and_inside_the_opening():
     above = cube.pick()
     assert above is not None and above.direction[2] < -0.5
     tri = cube.triangle[above.face, above.pixel[1], above.pixel[0]]
+    assert tri == above.triangle
     assert goal.two_layer.face_layer[tri] == 1  # inner layer
     assert above.value < 0.09
     # inside, just past the rim: the pick is on the target ring, farther down
@@ -123,6 +124,7 @@ def test_pick_goal_equals_cubemap_pick(tube):
         fast = pick_goal(tl.rest_positions, tl.faces, values, eye, rot)
         full = render_cubemap(tl.rest_positions, tl.faces, values, eye, rot).pick()
         assert (fast.face, fast.pixel, fast.value) == (full.face, full.pixel, full.value)
+        assert fast.triangle == full.triangle >= 0
         np.testing.assert_allclose(fast.point, full.point, atol=1e-12)
 
 
