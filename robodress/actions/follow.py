@@ -14,6 +14,9 @@ from robodress.hal.base import JointState
 from robodress.planning import JointPath, PlannerSettings, plan_path
 from robodress.planning.timing import Trajectory, time_parameterize
 
+# IK keyframes may touch (the IK's sphere gaps are active at 0 and come back at +-1e-11 m):
+# the planner accepts contact within this numerical slack, no penetration beyond it.
+PLANNER_SETTINGS = PlannerSettings(margin=-1e-6)
 SETTLE_TOLERANCE = 0.02  # [rad] measured vs. final sample before a move counts as done
 SETTLE_SECONDS = 1.0  # how long a move may take to settle after its last sample
 
@@ -43,7 +46,7 @@ def plan_through(
             joints=joints,
             obstacles=ctx.world.obstacles,
             rng=ctx.rng,
-            settings=settings,
+            settings=settings or PLANNER_SETTINGS,
         )
         waypoints.append(leg.q[1:])
         nodes += leg.nodes

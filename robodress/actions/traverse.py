@@ -26,6 +26,7 @@ from robodress.ik import IKRequest, IKTerms
 
 TARGET_SPACING = 0.04  # [m] between consecutive keyframe targets
 KEYFRAME_TOLERANCE = 0.01  # [m] a keyframe further than this from its target fails the plan
+KEYFRAME_MARGIN = 0.005  # [m] keyframes keep this far from static body parts
 
 
 def straight_targets(start: np.ndarray, goal: np.ndarray, spacing: float) -> list[np.ndarray]:
@@ -54,7 +55,7 @@ def solve_keyframes(
                 q_ref=q,
                 box=None,
                 stretch_direction=stretch_direction,
-                obstacles=ctx.world.obstacle_rows(),
+                obstacles=ctx.world.obstacle_rows(KEYFRAME_MARGIN),
                 q_init=q,
             )
         )

@@ -68,8 +68,12 @@ class World:
         except KeyError:
             raise UnknownNameError("body point", name, self.body_points) from None
 
-    def obstacle_rows(self) -> np.ndarray | None:
-        """Obstacles as IK rows (x, y, z, r), or None when there are none."""
+    def obstacle_rows(self, margin: float = 0.0) -> np.ndarray | None:
+        """Obstacles as IK rows (x, y, z, r + margin), or None when there are none.
+
+        A margin [m] keeps IK keyframes that far from the body, so the planner (which
+        admits no penetration at all) accepts them as start and goal.
+        """
         if len(self.obstacles.radii) == 0:
             return None
-        return np.column_stack([self.obstacles.centers, self.obstacles.radii])
+        return np.column_stack([self.obstacles.centers, self.obstacles.radii + margin])
