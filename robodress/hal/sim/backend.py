@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from robodress.hal.base import Backend, ClothObservation, JointState
+from robodress.hal.sim.camera import SimDepthCamera
 from robodress.hal.sim.contacts import ClothContacts, cloth_contacts
 from robodress.hal.sim.health import HealthMonitor
 from robodress.hal.sim.scene import SimScene
@@ -184,6 +185,34 @@ class SimBackend(Backend):
             out += [(body, R @ c.p0 + t, R @ c.p1 + t, c.radius) for c in caps]
         out += [(c.name, c.p0.copy(), c.p1.copy(), c.radius) for c in self.scene.body_capsules]
         return out
+
+    def depth_camera(
+        self,
+        camera: str | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        mode: str = "auto",
+        uint16: bool = False,
+    ) -> SimDepthCamera:
+        """The scene's depth camera on this backend's live state (see :class:`SimDepthCamera`).
+
+        Args:
+            camera: Camera name (default: the scene's ``depth`` camera).
+            width: Image width [px] (default: the scene's).
+            height: Image height [px] (default: the scene's).
+            mode: ``"auto"`` (GL when available), ``"gl"`` or ``"cpu"``.
+            uint16: Depth as uint16 millimetres instead of float metres.
+        """
+        p = self.scene.params
+        return SimDepthCamera(
+            self.model,
+            self.data,
+            camera or self.scene.camera,
+            width or p.camera_width,
+            height or p.camera_height,
+            mode=mode,
+            uint16=uint16,
+        )
 
     def _pace(self) -> None:
         target = self._wall0 + (float(self.data.time) - self._sim0)

@@ -34,6 +34,25 @@ class ClothContacts:
     forces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
+def _local_forces(model: mujoco.MjModel, data: mujoco.MjData, idx: np.ndarray) -> np.ndarray:
+    """Contact forces in each contact's frame (normal, tangent, tangent) [N], shape (k, 3)."""
+    out = np.zeros((len(idx), 3))
+    adr = np.asarray(data.contact.efc_address)[idx]
+    dim = np.asarray(data.contact.dim)[idx]
+    if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
+        # elliptic cones: the rows are the force components themselves
+        ok = adr >= 0
+        for k in range(min(3, int(dim.max(initial=1)))):
+            use = ok & (dim > k)
+            out[use, k] = data.efc_force[adr[use] + k]
+        return out
+    wrench = np.zeros(6)
+    for k, i in enumerate(idx):
+        mujoco.mj_contactForce(model, data, int(i), wrench)
+        out[k] = wrench[:3]
+    return out
+
+
 def cloth_contacts(model: mujoco.MjModel, data: mujoco.MjData, flex_id: int) -> ClothContacts:
     """Contacts between flex ``flex_id`` and geoms, with their forces (after a step)."""
     n = int(data.ncon)
@@ -48,23 +67,19 @@ def cloth_contacts(model: mujoco.MjModel, data: mujoco.MjData, flex_id: int) -> 
     idx = np.flatnonzero(is_cloth)
     if len(idx) == 0:
         return ClothContacts(0, 0.0, 0.0)
-    wrench = np.zeros(6)
-    normals = np.zeros(len(idx))
-    forces = np.zeros((len(idx), 3))
+    local = _local_forces(model, data, idx)
+    frames = np.asarray(con.frame[:n]).reshape(n, 3, 3)[idx]
+    # the frame's rows are the normal and tangents; the force acts on the second object
+    f_world = np.einsum("kji,kj->ki", frames, local)
+    cloth_first = flex[idx, 0] == flex_id
+    forces = np.where(cloth_first[:, None], -f_world, f_world)
+    normals = local[:, 0]
+    other = np.where(cloth_first, geom[idx, 1], geom[idx, 0])
     per_body: dict[str, float] = {}
-    frames = np.asarray(con.frame[:n]).reshape(n, 3, 3)
-    for k, i in enumerate(idx):
-        mujoco.mj_contactForce(model, data, int(i), wrench)
-        fn = float(wrench[0])
-        # the frame's rows are the normal and tangents; the force acts on the first object
-        f_world = frames[i].T @ wrench[:3]
-        cloth_is_first = flex[i, 0] == flex_id
-        forces[k] = -f_world if cloth_is_first else f_world
-        normals[k] = fn
-        g = int(geom[i, 1] if cloth_is_first else geom[i, 0])
+    for g in np.unique(other):
         body = int(model.geom_bodyid[g])
-        name = model.body(body).name if body > 0 else model.geom(g).name
-        per_body[name] = per_body.get(name, 0.0) + fn
+        name = model.body(body).name if body > 0 else model.geom(int(g)).name
+        per_body[name] = per_body.get(name, 0.0) + float(normals[other == g].sum())
     return ClothContacts(
         count=len(idx),
         total_normal=float(normals.sum()),

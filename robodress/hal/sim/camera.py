@@ -1,0 +1,144 @@
+"""The twin's simulated depth camera (a :class:`~robodress.perception.camera.CameraSource`).
+
+Two paths give the same geometry: ``"gl"`` renders the whole scene's depth with MuJoCo's
+renderer (EGL or OSMesa, see :mod:`robodress.hal.sim.gl`); ``"cpu"`` rasterises the
+cloth (every flex) and the collision capsules and spheres in numpy
+(:mod:`robodress.hal.sim.raster`), so depth works without GL (it does not see the
+rig's visual boxes or the floor). ``"auto"`` uses GL when it can and says once when
+it falls back. MuJoCo's ray casts pass through flexes in 4.0.1, so they are not used.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import mujoco
+import numpy as np
+
+from robodress.errors import ConfigError, DependencyError
+from robodress.hal.sim.gl import OffscreenRenderer
+from robodress.hal.sim.raster import render_depth
+from robodress.perception.camera import DepthFrame, intrinsics_from_fovy
+
+log = logging.getLogger(__name__)
+
+MODES = ("auto", "gl", "cpu")
+#: MuJoCo camera axes (x right, y up, looking along -z) to the optical frame (y down, z fwd).
+MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+
+
+def flex_meshes(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Current triangle meshes of every 2-D flex, world frame: (vertices, faces) each."""
+    out = []
+    for f in range(model.nflex):
+        if model.flex_dim[f] != 2:
+            continue
+        vadr, vnum = int(model.flex_vertadr[f]), int(model.flex_vertnum[f])
+        enum = int(model.flex_elemnum[f])
+        dadr = int(model.flex_elemdataadr[f])
+        faces = model.flex_elem[dadr : dadr + 3 * enum].reshape(enum, 3)
+        out.append((data.flexvert_xpos[vadr : vadr + vnum].copy(), faces.astype(np.int64)))
+    return out
+
+
+def collision_capsules(
+    model: mujoco.MjModel, data: mujoco.MjData, groups: tuple[int, ...]
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """World capsules (p0, p1, radius) of the capsule and sphere geoms in ``groups``."""
+    out = []
+    for g in range(model.ngeom):
+        if int(model.geom_group[g]) not in groups:
+            continue
+        gtype = model.geom_type[g]
+        pos = data.geom_xpos[g]
+        r = float(model.geom_size[g, 0])
+        if gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
+            out.append((pos.copy(), pos.copy(), r))
+        elif gtype == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            axis = data.geom_xmat[g].reshape(3, 3)[:, 2] * model.geom_size[g, 1]
+            out.append((pos - axis, pos + axis, r))
+    return out
+
+
+class SimDepthCamera:
+    """A depth camera fixed in the scene (an MJCF ``camera``).
+
+    Args:
+        model: The scene model.
+        data: The live data (read at each :meth:`read`).
+        camera: Camera name in the model.
+        width: Image width [px].
+        height: Image height [px].
+        mode: ``"auto"``, ``"gl"`` or ``"cpu"``.
+        max_depth: Farther surfaces read as 0 [m].
+        capsule_groups: Geom groups the CPU path draws (1 = the collision class).
+        uint16: Give depth as uint16 millimetres (as depthai does) instead of float metres.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        camera: str,
+        width: int = 160,
+        height: int = 120,
+        mode: str = "auto",
+        max_depth: float = 4.0,
+        capsule_groups: tuple[int, ...] = (1,),
+        uint16: bool = False,
+    ) -> None:
+        if mode not in MODES:
+            raise ConfigError(None, "camera.mode", f"unknown mode {mode!r}", MODES)
+        self.cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if self.cam_id < 0:
+            names = [model.camera(i).name for i in range(model.ncam)]
+            raise ConfigError(None, "camera", f"no camera {camera!r} in the scene", names)
+        self.model, self.data = model, data
+        self.frame_id = camera
+        self.width, self.height = int(width), int(height)
+        self.max_depth = float(max_depth)
+        self.capsule_groups = capsule_groups
+        self.uint16 = uint16
+        self.K = intrinsics_from_fovy(self.width, self.height, float(model.cam_fovy[self.cam_id]))
+        self._renderer: OffscreenRenderer | None = None
+        self.mode = self._choose(mode)
+
+    def _choose(self, mode: str) -> str:
+        if mode == "cpu":
+            return "cpu"
+        try:
+            self._renderer = OffscreenRenderer(self.model, self.width, self.height)
+        except DependencyError as exc:
+            if mode == "gl":
+                raise
+            log.warning("depth camera %r: %s; using the CPU rasteriser", self.frame_id, exc)
+            return "cpu"
+        return "gl"
+
+    def pose(self) -> np.ndarray:
+        """``T_world_camera`` of the optical frame now, shape (4, 4)."""
+        T = np.eye(4)
+        T[:3, :3] = self.data.cam_xmat[self.cam_id].reshape(3, 3) @ MJ_TO_OPTICAL
+        T[:3, 3] = self.data.cam_xpos[self.cam_id]
+        return T
+
+    def read(self) -> DepthFrame:
+        """The depth image of the current state (float metres, or uint16 mm)."""
+        T = self.pose()
+        if self.mode == "gl" and self._renderer is not None:
+            z = self._renderer.depth(self.data, self.cam_id)
+            z = np.where(z < self.max_depth, z, 0.0).astype(np.float32)
+        else:
+            meshes = flex_meshes(self.model, self.data)
+            caps = collision_capsules(self.model, self.data, self.capsule_groups)
+            z = render_depth(self.K, T, self.width, self.height, meshes, caps, self.max_depth)
+        frame = DepthFrame(z, self.K.copy(), T, float(self.data.time), self.frame_id)
+        if self.uint16:
+            frame = DepthFrame(frame.depth_mm(), frame.K, T, frame.stamp, self.frame_id)
+        return frame
+
+    def close(self) -> None:
+        """Free the GL context, if any."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
