@@ -32,7 +32,7 @@ Geodesics (one-sided, cached on the two-layer mesh):
 Intermediate goal (cube map around the effector, faces +x -x +y -y +z -z of R_world_eff):
     render_cubemap(positions, faces, values, eye, rotation, res=32, occluders=None,
                    cull_back_faces=True) -> CubeMap(value, depth, triangle) (6,res,res)
-    pick_goal(same args) -> GoalPick(direction, point, value, face, pixel) | None
+    pick_goal(same args) -> GoalPick(direction, point, value, face, pixel, triangle) | None
     AlignmentGoal(garment, feature, layer="inner", toward=None, offset=0.003,
                   method="fmm", res=32).pick(vertices (n,3), eye, rotation, occluders)
 
@@ -40,7 +40,8 @@ Success tests:
     feature_crossed(loop_points (k,3), seg_start (3,), seg_end (3,)) -> bool
     limb_progress(feature_points (k,3), polyline (p,3)) -> float [m]
     dressed_ratio(feature_points (k,3), polyline (p,3)) -> float in 0..1
-    pierced(vertices (n,3), edges (e,2), capsules [(p0, p1, radius), ...]) -> bool
+    pierced(vertices (n,3), edges (e,2), capsules [(p0, p1, radius), ...], depth=0.01) -> bool
+    piercing_edges(same args) -> (j,) edge indices
 """
 
 from robodress.cloth.cubemap import CubeMap, GoalPick, pick_goal, pixel_directions, render_cubemap
