@@ -7,8 +7,15 @@ acceleration limits at the control rate.
 
 from robodress.planning.collision import ObstacleSpheres, SphereChecker
 from robodress.planning.motion import MotionChecker
-from robodress.planning.planner import JointPath, PlannerSettings, make_checker, plan_path
+from robodress.planning.planner import (
+    JointPath,
+    PlannerSettings,
+    make_checker,
+    plan_path,
+    plan_trajectory,
+)
 from robodress.planning.rrt_connect import PlanStatus, RRTResult, rrt_connect
+from robodress.planning.timing import Trajectory, time_parameterize
 
 __all__ = [
     "JointPath",
@@ -18,7 +25,10 @@ __all__ = [
     "PlannerSettings",
     "RRTResult",
     "SphereChecker",
+    "Trajectory",
     "make_checker",
     "plan_path",
+    "plan_trajectory",
     "rrt_connect",
+    "time_parameterize",
 ]

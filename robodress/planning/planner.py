@@ -22,6 +22,8 @@ from robodress.planning.collision import ObstacleSpheres, SphereChecker
 from robodress.planning.motion import DEFAULT_RESOLUTION, MotionChecker
 from robodress.planning.rrt_connect import PlanStatus, rrt_connect
 from robodress.planning.smoothing import cut_corners, path_length, reduce_vertices, shortcut
+from robodress.planning.timing import Trajectory, time_parameterize
+from robodress.safety import JointLimits
 
 
 @dataclass(frozen=True)
@@ -208,3 +210,42 @@ def smooth_path(
             path, motion.segments_valid, rng, settings.shortcut_rounds, settings.shortcut_batch
         )
     return cut_corners(path, motion.segments_valid, settings.corner_rounds)
+
+
+def plan_trajectory(
+    rig: RigModel,
+    q_start: np.ndarray,
+    q_goal: np.ndarray,
+    limits: JointLimits,
+    rng: np.random.Generator,
+    joints: np.ndarray | None = None,
+    obstacles: ObstacleSpheres | None = None,
+    settings: PlannerSettings | None = None,
+    dt: float | None = None,
+) -> tuple[Trajectory, JointPath]:
+    """:func:`plan_path`, then :func:`time_parameterize` with every tick-to-tick step checked.
+
+    Args:
+        rig: The rig.
+        q_start: Start, full joint vector [rad], shape (nq,).
+        q_goal: Goal, shape (nq,).
+        limits: Limits of all nq joints (a backend's, possibly speed-scaled).
+        rng: Random generator.
+        joints: Joints to move (default: all arm joints).
+        obstacles: Static obstacle spheres.
+        settings: Planner tuning.
+        dt: Control period [s] (default ``rig.control_dt``).
+
+    Returns:
+        (trajectory, path): trajectory q[0] is ``q_start`` exactly; the straight steps between
+        its samples are certified collision-free too.
+    """
+    path = plan_path(rig, q_start, q_goal, joints, obstacles, rng, settings)
+    _, motion = make_checker(rig, path.q[0], path.joints, obstacles, settings)
+    j = path.joints
+
+    def chords(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        return motion.segments_valid(A[:, j], B[:, j])
+
+    traj = time_parameterize(path, limits, rig.control_dt if dt is None else dt, chords)
+    return traj, path

@@ -8,11 +8,16 @@ per-tick command box of :mod:`robodress.safety` allows. The profile is sampled
 every ``dt``; the result is then replayed through the exact
 :func:`robodress.safety.command_box` rule, and slowed down uniformly until no
 sample would be clipped (so the safety filter never changes it). Samples lie on
-the path; the first is the start and the last the goal, exactly.
+the path; the first is the start and the last the goal, exactly. Given an edge
+check, the straight steps between samples (which cut the corners of vertices
+they straddle) are checked too, and the motion comes to rest exactly on any
+vertex whose cut is not free.
 """
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +28,7 @@ from robodress.safety import JointLimits, command_box
 _MARGIN = 0.97  # fraction of the speed and acceleration limits the profile aims for
 _SLOWDOWN = 1.15  # time stretch per failed replay
 _MAX_TRIES = 40
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -114,7 +120,43 @@ def _first_clip(q: np.ndarray, limits: JointLimits, dt: float) -> int:
     return -1
 
 
-def time_parameterize(path, limits: JointLimits, dt: float) -> Trajectory:
+def _sample_piece(
+    P: np.ndarray, limits: JointLimits, dt: float, stretch: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sample one piece (rest to rest) of a polyline; (q (m, nq), arc length (m,)).
+
+    The profile is stretched by ``stretch`` and its duration rounded up to whole ticks, so
+    the first and last samples are the piece's ends exactly.
+    """
+    D = np.diff(P, axis=0)
+    lengths = np.linalg.norm(D, axis=1)
+    u = D / lengths[:, None]
+    with np.errstate(divide="ignore"):
+        au = np.abs(u)
+        vs = _MARGIN * np.where(au > 0, limits.v_max / au, np.inf).min(axis=1)
+        acc = _MARGIN * np.where(au > 0, limits.a_max / au, np.inf).min(axis=1)
+    v = _vertex_speeds(u, lengths, vs, acc, limits, dt)
+    peak, t1, t2, t3 = _segment_profiles(lengths, v, vs, acc)
+    start_t = np.concatenate([[0.0], np.cumsum(t1 + t2 + t3)])
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    total = start_t[-1]
+    n_ticks = max(1, int(np.ceil(total * stretch / dt - 1e-9)))
+    times = np.arange(n_ticks + 1) * (total / n_ticks)  # profile time of each tick
+    s = _arc_length_at(times, v[:-1], peak, acc, t1, t2, t3, start_t, cum)
+    s[-1] = cum[-1]
+    seg = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(lengths) - 1)
+    frac = np.clip((s - cum[seg]) / lengths[seg], 0.0, 1.0)
+    q = P[seg] + frac[:, None] * D[seg]
+    q[0], q[-1] = P[0], P[-1]
+    return q, s
+
+
+ChordCheck = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (A, B) full vectors -> (K,) bool
+
+
+def time_parameterize(
+    path, limits: JointLimits, dt: float, chord_check: ChordCheck | None = None
+) -> Trajectory:
     """Sample a path at period ``dt`` within the speed and acceleration limits.
 
     Args:
@@ -122,6 +164,10 @@ def time_parameterize(path, limits: JointLimits, dt: float) -> Trajectory:
         limits: Joint limits of all nq joints (e.g. ``JointLimits.from_rig(rig)``, or a
             backend's scaled limits).
         dt: Control period [s] (``rig.control_dt``).
+        chord_check: Optional batched edge check over full joint vectors. Samples lie on
+            the path, but the straight step between two samples cuts the corner of a
+            vertex between them; with a check, every such step is verified and the path
+            comes to rest exactly on any vertex whose cut is not free.
 
     Returns:
         The trajectory; fed tick by tick to a :class:`robodress.safety.CommandFilter` reset at
@@ -138,31 +184,31 @@ def time_parameterize(path, limits: JointLimits, dt: float) -> Trajectory:
     P = P[keep]
     if len(P) == 1:
         return Trajectory(np.zeros(1), P.copy())
-    D = np.diff(P, axis=0)
-    lengths = np.linalg.norm(D, axis=1)
-    u = D / lengths[:, None]
-    with np.errstate(divide="ignore"):
-        au = np.abs(u)
-        vs = _MARGIN * np.where(au > 0, limits.v_max / au, np.inf).min(axis=1)
-        acc = _MARGIN * np.where(au > 0, limits.a_max / au, np.inf).min(axis=1)
-    v = _vertex_speeds(u, lengths, vs, acc, limits, dt)
-    peak, t1, t2, t3 = _segment_profiles(lengths, v, vs, acc)
-    seg_t = t1 + t2 + t3
-    start_t = np.concatenate([[0.0], np.cumsum(seg_t)])
-    cum = np.concatenate([[0.0], np.cumsum(lengths)])
-    total = start_t[-1]
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+    stops = {0, len(P) - 1}
     stretch = 1.0
     for _ in range(_MAX_TRIES):
-        n_ticks = max(1, int(np.ceil(total * stretch / dt - 1e-9)))
-        scale = total / (n_ticks * dt)  # profile time per trajectory time (<= 1 / stretch)
-        times = np.arange(n_ticks + 1) * dt * scale
-        s = _arc_length_at(times, v[:-1], peak, acc, t1, t2, t3, start_t, cum)
-        s[-1] = cum[-1]
-        seg = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(lengths) - 1)
-        frac = np.clip((s - cum[seg]) / lengths[seg], 0.0, 1.0)
-        q = P[seg] + frac[:, None] * D[seg]
-        q[0], q[-1] = P[0], P[-1]
-        if _first_clip(q, limits, dt) < 0:
-            return Trajectory(np.arange(n_ticks + 1) * dt, q)
-        stretch *= _SLOWDOWN
+        bounds = sorted(stops)
+        qs, ss = [P[:1]], [np.zeros(1)]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            q, s = _sample_piece(P[a : b + 1], limits, dt, stretch)
+            qs.append(q[1:])
+            ss.append(s[1:] + cum[a])
+        q, s = np.concatenate(qs), np.concatenate(ss)
+        if _first_clip(q, limits, dt) >= 0:
+            stretch *= _SLOWDOWN
+            continue
+        if chord_check is None:
+            return Trajectory(np.arange(len(q)) * dt, q)
+        bad = np.flatnonzero(~np.asarray(chord_check(q[:-1], q[1:]), dtype=bool))
+        if len(bad) == 0:
+            return Trajectory(np.arange(len(q)) * dt, q)
+        new = set()
+        for k in bad:
+            inner = np.flatnonzero((cum > s[k] + 1e-12) & (cum < s[k + 1] - 1e-12))
+            new.update(int(i) for i in inner)
+        if not new - stops:
+            raise PlanningError("timing_failed", "a step between samples on one segment collides")
+        stops |= new
+        log.debug("timing: resting on %d vertices whose corner cuts collide", len(new))
     raise PlanningError("timing_failed", "no timing of the path passes the safety filter")

@@ -78,3 +78,41 @@ def test_single_point_and_bad_input(rig):
         time_parameterize(np.full((3, rig.nq), np.nan), limits, rig.control_dt)
     with pytest.raises(PlanningError):
         time_parameterize(np.stack([rig.home, rig.home]), limits, 0.0)
+
+
+def on_polyline(path_q):
+    """Chord check that accepts only steps lying on the path (rejects every cut corner)."""
+
+    def check(A, B):
+        mids = 0.5 * (A + B)
+        a, b = path_q[:-1], path_q[1:]
+        d = b - a
+        t = np.clip(np.einsum("mkj,kj->mk", mids[:, None] - a[None], d) / (d * d).sum(1), 0, 1)
+        near = a[None] + t[..., None] * d[None]
+        return np.linalg.norm(near - mids[:, None], axis=2).min(axis=1) < 1e-9
+
+    return check
+
+
+def test_chord_check_makes_the_motion_rest_on_vertices(rig, planned):
+    limits = JointLimits.from_rig(rig)
+    _, path = planned[1]
+    free = time_parameterize(path, limits, rig.control_dt)
+    check = on_polyline(path.q)
+    assert not check(free.q[:-1], free.q[1:]).all()  # some steps cut corners
+    exact = time_parameterize(path, limits, rig.control_dt, chord_check=check)
+    assert check(exact.q[:-1], exact.q[1:]).all()
+    assert replay(exact, limits, rig.control_dt) == 0
+    assert exact.duration >= free.duration
+
+
+def test_plan_trajectory_certifies_ticks(rig, queries):
+    from robodress.planning import plan_trajectory
+
+    q = next(x for x in queries if x["dim"] == 12 and x["kind"] == "torso")
+    limits = JointLimits.from_rig(rig)
+    traj, path = plan_trajectory(rig, q["q_start"], q["q_goal"], limits, np.random.default_rng(0))
+    _, motion = make_checker(rig, q["q_start"], path.joints)
+    assert np.array_equal(traj.q[0], q["q_start"])
+    assert motion.path_valid(traj.q[:, path.joints])
+    assert replay(traj, limits, rig.control_dt) == 0
