@@ -35,6 +35,9 @@ class SceneParams:
         edge_solref: Time constant of the edge equalities [s] (smaller = stiffer).
         flex_radius: Cloth thickness used for contact [m].
         grip_arc_deg: Angle of the armhole rim held by the clamp [deg].
+        arc_in_pad_plane: Hold the rim in the pad's face plane (its opening beyond the pad
+            along the clamp's tip) instead of hanging below a horizontal pad; None = the
+            scene's own choice.
         tilt_deg: Built pose only: rotation of the held rim about the pad axis [deg]
             (the settle lets the sleeve hang from there); None = the scene's own (0).
         self_collision: Cloth-cloth contact (off by default: it costs and the measured
@@ -61,6 +64,7 @@ class SceneParams:
     edge_solref: float = 0.01
     flex_radius: float = 0.004
     grip_arc_deg: float = 120.0
+    arc_in_pad_plane: bool | None = None
     tilt_deg: float | None = None
     self_collision: bool = False
     timestep: float = 0.002

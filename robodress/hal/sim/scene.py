@@ -232,7 +232,8 @@ def _held_grip(
     pad_axis, tip = R_s[:, 1], -R_s[:, 2]
     grip_point = site.p_world + tip * lay.grip_offset
     tilt = np.radians(lay.tilt_deg if params.tilt_deg is None else params.tilt_deg)
-    if lay.arc_in_pad_plane:
+    in_plane = lay.arc_in_pad_plane if params.arc_in_pad_plane is None else params.arc_in_pad_plane
+    if in_plane:
         up, normal = placement.pad_plane_frame(pad_axis, tip, tilt)
     else:
         up, normal = placement.pad_pose_frame(pad_axis, lay.opening_toward, tilt)
