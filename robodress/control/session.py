@@ -296,6 +296,10 @@ def scene_params(
         "edge_solref": g.edge_solref / variation.stiffness_scale,
         "q_start": tuple(float(x) for x in q_start),
     }
+    if task.hold.arc_in_pad_plane is not None:
+        params["arc_in_pad_plane"] = task.hold.arc_in_pad_plane
+    if task.hold.tilt_deg is not None:
+        params["tilt_deg"] = task.hold.tilt_deg
     return params
 
 

@@ -35,6 +35,15 @@ class GarmentSpec(_Strict):
     mass: float = Field(0.03, gt=0.0, le=2.0)
 
 
+class HoldSpec(_Strict):
+    """How the twin builds the held garment (the scene's own layout when absent)."""
+
+    arc_in_pad_plane: bool | None = Field(
+        None, description="rim held in the clamp pad's face plane instead of hanging below it"
+    )
+    tilt_deg: float | None = Field(None, ge=-90.0, le=90.0)
+
+
 class GripSpec(_Strict):
     """A grip declared at scene build time (simulator equalities exist from compile time)."""
 
@@ -135,6 +144,7 @@ class Task(_Strict):
     scene: Literal["sleeve", "assist"]
     garment: GarmentSpec = GarmentSpec()
     grips: list[GripSpec] = []
+    hold: HoldSpec = HoldSpec()
     cloth_source: Literal["sim", "camera"] = "sim"
     start_pose: str = Field(description="a key of `poses`: the pose the scene is built in")
     poses: dict[str, dict[str, float]] = Field(description="named poses: joint -> [rad]")

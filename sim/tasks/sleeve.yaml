@@ -9,18 +9,21 @@ scene: sleeve
 garment: {kind: sleeve, radius: 0.06, length: 0.45, n_vertices: 528, interior_depth: 0.09}
 grips:
   - {effector: l_clamp, feature: armhole, arc_deg: 120}
+# The rim is held in the pad's face plane below a downward-pointing clamp, its opening
+# facing the right arm; the left forearm stays clear of the space above it.
+hold: {arc_in_pad_plane: true}
 cloth_source: sim
 start_pose: start
 poses:
   start:
-    {l_shoulder_pitch: 0.97, l_shoulder_roll: -0.126, l_shoulder_yaw: -1.26, l_elbow: 1.202,
-     l_wrist_pitch: -0.75, l_wrist_roll: 0.962, l_clamp: 0.0,
+    {l_shoulder_pitch: 1.527, l_shoulder_roll: -0.6, l_shoulder_yaw: 0.1, l_elbow: 0.0,
+     l_wrist_pitch: -1.59, l_wrist_roll: -0.973, l_clamp: 0.0,
      r_shoulder_pitch: 0.0, r_shoulder_roll: 0.2, r_shoulder_yaw: 0.0, r_elbow: 0.3,
      r_wrist_pitch: 0.0, r_wrist_roll: 0.0}
-  # Hand above and outside the opening, pointing forward, inward and down into it.
+  # Hand above and outside the opening (on the arm's side), pointing inward into it.
   pre_align:
-    {r_shoulder_pitch: 0.998, r_shoulder_roll: -0.157, r_shoulder_yaw: 0.724, r_elbow: 1.293,
-     r_wrist_pitch: -1.6, r_wrist_roll: 0.0}
+    {r_shoulder_pitch: 1.268, r_shoulder_roll: 0.843, r_shoulder_yaw: -1.5, r_elbow: 1.429,
+     r_wrist_pitch: 0.154, r_wrist_roll: 0.0}
 actions:
   - {type: track, poses: [pre_align]}
   - {type: align, effector: r_hand, feature: armhole, target: armhole_target, step: 0.007,
