@@ -21,7 +21,8 @@ import numpy as np
 
 from robodress.errors import PlanningError
 from robodress.model import load_rig
-from robodress.planning.planner import PlannerSettings, make_checker, plan_path
+from robodress.planning.planner import PlannerSettings, make_checker, plan_path, smooth_path
+from robodress.planning.rrt_connect import rrt_connect
 from robodress.planning.smoothing import path_length
 
 QUERIES = Path(__file__).parent / "data" / "plan_queries.json"
@@ -219,6 +220,22 @@ def run_ompl(checker, motion, a, b, seed: int) -> tuple[float, np.ndarray | None
     return dt, np.array([path.getState(i)[0:d] for i in range(path.getStateCount())])
 
 
+def split_times(rig, qs, qg, joints, settings, seed) -> dict:
+    """The same query again, RRT-Connect and smoothing timed apart [ms]."""
+    checker, motion = make_checker(rig, qs, joints, settings=settings)
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    res = rrt_connect(
+        qs[joints], qg[joints], lambda g: g.uniform(checker.lower, checker.upper),
+        motion.is_valid, motion.valid_prefix, rng, settings.step,
+        max_iterations=settings.max_iterations, max_nodes=settings.max_nodes,
+    )  # fmt: skip
+    t1 = time.perf_counter()
+    smooth_path(res.path, motion, rng, settings)
+    t2 = time.perf_counter()
+    return {"rrt_ms": 1e3 * (t1 - t0), "smooth_ms": 1e3 * (t2 - t1), "rrt_nodes": res.nodes}
+
+
 def fk_speed(rig) -> dict:
     """Per-state cost of sphere FK + pair clearances: numpy batch vs CasADi map [us]."""
     import casadi as ca
@@ -272,7 +289,7 @@ def main() -> None:
             joints = np.array(q["joints"])
             qs_, qg = np.array(q["q_start"]), np.array(q["q_goal"])
             checker, motion = make_checker(rig, qs_, joints, settings=settings)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 path = plan_path(
                     rig, qs_, qg, joints=joints, rng=np.random.default_rng(k), settings=settings
@@ -281,15 +298,25 @@ def main() -> None:
             except PlanningError as exc:
                 print(f"  ours failed on {dim}-D #{k}: {exc}", file=sys.stderr)
                 ours = None
-            t_ours = time.perf_counter() - t0
-            row = {"dim": dim, "kind": q["kind"], "ms": 1e3 * t_ours, "ok": ours is not None}
+            t_ours, c_ours = time.perf_counter() - t0, time.process_time() - c0
+            row = {
+                "dim": dim,
+                "kind": q["kind"],
+                "ms": 1e3 * t_ours,
+                "cpu_ms": 1e3 * c_ours,
+                "ok": ours is not None,
+            }
+            if ours is not None:
+                row.update(split_times(rig, qs_, qg, joints, settings, k))
             if ours is not None:
                 row["valid"] = recheck(checker, ours)
                 row["length"] = path_length(ours)
                 row["start_exact"] = bool(np.array_equal(path.q[0], qs_))
             if not args.no_ompl:
+                c0 = time.process_time()
                 t_o, p_o = run_ompl(checker, motion, qs_[joints], qg[joints], k)
                 row["ompl_ms"] = 1e3 * t_o
+                row["ompl_cpu_ms"] = 1e3 * (time.process_time() - c0)
                 if p_o is not None:
                     row["ompl_length"] = path_length(p_o)
                     row["ompl_valid"] = recheck(checker, p_o)
@@ -320,6 +347,11 @@ def summarize(rows: list[dict], no_ompl: bool) -> dict:
         "plan_p95_ms_6d": float(np.percentile(ms(6), 95)),
         "plan_median_ms_12d": float(np.median(ms(12))),
         "plan_p95_ms_12d": float(np.percentile(ms(12), 95)),
+        "plan_cpu_median_ms_12d": float(np.median(ms(12, "cpu_ms"))),
+        "plan_cpu_p95_ms_12d": float(np.percentile(ms(12, "cpu_ms"), 95)),
+        "rrt_median_ms_12d": float(np.median(ms(12, "rrt_ms"))),
+        "smooth_median_ms_12d": float(np.median(ms(12, "smooth_ms"))),
+        "rrt_nodes_median_12d": float(np.median(ms(12, "rrt_nodes"))),
         "valid_fraction": sum(bool(r.get("valid")) for r in rows) / len(rows),
         "start_exact_fraction": sum(bool(r.get("start_exact")) for r in rows) / len(rows),
     }
@@ -330,6 +362,7 @@ def summarize(rows: list[dict], no_ompl: bool) -> dict:
                 "ompl_median_ms_6d": float(np.median(ms(6, "ompl_ms"))),
                 "ompl_median_ms_12d": float(np.median(ms(12, "ompl_ms"))),
                 "ompl_p95_ms_12d": float(np.percentile(ms(12, "ompl_ms"), 95)),
+                "ompl_cpu_median_ms_12d": float(np.median(ms(12, "ompl_cpu_ms"))),
                 "median_ratio_vs_ompl_12d": float(np.median(ms(12)) / np.median(ms(12, "ompl_ms"))),
                 "median_ratio_vs_ompl_6d": float(np.median(ms(6)) / np.median(ms(6, "ompl_ms"))),
                 "length_ratio_vs_ompl": float(

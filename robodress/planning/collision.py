@@ -95,7 +95,7 @@ class SphereChecker:
         self.radii = np.concatenate([sph.radii, obstacles.radii])
         moved = np.zeros((ns + n_obs, self.dim), dtype=bool)
         moved[:ns] = self.fk.moved_by
-        is_moving = moved.any(axis=1)
+        is_moving = np.asarray(moved.any(axis=1), dtype=bool)
         rig_pairs = np.asarray(sph.pairs, dtype=int).reshape(-1, 2)
         obs_pairs = np.array(
             [(i, ns + k) for i in self.fk.moving for k in range(n_obs)], dtype=int

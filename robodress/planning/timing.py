@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -77,7 +78,9 @@ def _vertex_speeds(
     return v
 
 
-def _segment_profiles(lengths, v, vs, acc):
+def _segment_profiles(
+    lengths: np.ndarray, v: np.ndarray, vs: np.ndarray, acc: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Trapezoid of each segment: (peak speed, accel time, cruise time, decel time)."""
     v0, v1 = v[:-1], v[1:]
     peak = np.minimum(vs, np.sqrt((2.0 * acc * lengths + v0**2 + v1**2) / 2.0))
@@ -90,7 +93,17 @@ def _segment_profiles(lengths, v, vs, acc):
     return peak, t1, t2, t3
 
 
-def _arc_length_at(times, v0, peak, acc, t1, t2, t3, start_t, cum) -> np.ndarray:
+def _arc_length_at(
+    times: np.ndarray,
+    v0: np.ndarray,
+    peak: np.ndarray,
+    acc: np.ndarray,
+    t1: np.ndarray,
+    t2: np.ndarray,
+    t3: np.ndarray,
+    start_t: np.ndarray,
+    cum: np.ndarray,
+) -> np.ndarray:
     """Arc length along the path at each time (times shape (N,))."""
     seg = np.clip(np.searchsorted(start_t, times, side="right") - 1, 0, len(v0) - 1)
     tau = np.clip(times - start_t[seg], 0.0, t1[seg] + t2[seg] + t3[seg])
@@ -154,8 +167,15 @@ def _sample_piece(
 ChordCheck = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (A, B) full vectors -> (K,) bool
 
 
+class HasQ(Protocol):
+    """Anything with waypoints ``q`` of shape (n, nq), e.g. a JointPath."""
+
+    @property
+    def q(self) -> np.ndarray: ...
+
+
 def time_parameterize(
-    path, limits: JointLimits, dt: float, chord_check: ChordCheck | None = None
+    path: HasQ | np.ndarray, limits: JointLimits, dt: float, chord_check: ChordCheck | None = None
 ) -> Trajectory:
     """Sample a path at period ``dt`` within the speed and acceleration limits.
 
@@ -203,7 +223,7 @@ def time_parameterize(
         bad = np.flatnonzero(~np.asarray(chord_check(q[:-1], q[1:]), dtype=bool))
         if len(bad) == 0:
             return Trajectory(np.arange(len(q)) * dt, q)
-        new = set()
+        new: set[int] = set()
         for k in bad:
             inner = np.flatnonzero((cum > s[k] + 1e-12) & (cum < s[k + 1] - 1e-12))
             new.update(int(i) for i in inner)
