@@ -92,6 +92,11 @@ def test_cloth_observation_is_the_live_flex(sleeve_scene):
         verts, edges = robot.live_mesh()
         np.testing.assert_allclose(verts, obs.vertices)
         assert edges.shape[1] == 2 and edges.max() < len(verts)
+        mesh, layers = robot.two_layer()
+        n = len(verts)
+        assert layers.shape == (2 * n, 3)
+        gap = np.linalg.norm(layers[:n] - layers[n:], axis=1)
+        np.testing.assert_allclose(gap, 2 * mesh.offset, rtol=1e-6)
 
 
 def test_divergence_raises_with_a_reason(sleeve_scene):

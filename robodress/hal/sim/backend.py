@@ -21,6 +21,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
+from robodress.cloth.two_layer import TwoLayerMesh
 from robodress.hal.base import Backend, ClothObservation, JointState
 from robodress.hal.sim.camera import SimDepthCamera
 from robodress.hal.sim.contacts import ClothContacts, cloth_contacts
@@ -88,6 +89,7 @@ class SimBackend(Backend):
         self._monitor: HealthMonitor | None = None
         self._wall0 = self._sim0 = 0.0
         self._late_logged = False
+        self._two_layer: TwoLayerMesh | None = None
 
     # --- hooks ---------------------------------------------------------------------------
     def _connect(self) -> None:
@@ -166,6 +168,12 @@ class SimBackend(Backend):
         """The cloth's contacts and their forces at the current state (for metrics)."""
         self._require_connected()
         return cloth_contacts(self.model, self.data, self.scene.flex_id)
+
+    def two_layer(self) -> tuple[TwoLayerMesh, np.ndarray]:
+        """The two-layer mesh for alignment and its current positions (2n, 3) [m]."""
+        if self._two_layer is None:
+            self._two_layer = TwoLayerMesh.from_garment(self.scene.garment)
+        return self._two_layer, self._two_layer.update(self.scene.vertices(self.data))
 
     def live_mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """Current garment vertices (n, 3) [m] and its edges (k, 2), for the piercing test."""

@@ -1,14 +1,17 @@
 """The twin's scenes as data: start poses, the held grip, the camera, body parts.
 
 ``sleeve``: the reference torso's left clamp holds a sleeve by a 120-degree arc of its
-armhole rim (the arc's chord along the clamp's 12 cm pad, the arc keeping its rest
-curvature); the right arm will go in. The left
-arm's ``sleeve_start`` pose puts the pad's centre at (0.35, -0.10, 1.10) m, in front of
-the right shoulder (0, -0.18, 1.25) and 15 cm below it, with the pad horizontal at 34
-degrees from the y axis (the left arm cannot hold it square to the body that far
-across). The sleeve hangs forward-right from there with its opening facing back toward
-the rig: the right hand reaches it from above and outside (from the rig's side). The
-right arm starts lowered, clear of the cloth.
+armhole rim: the arc's chord (10.4 cm) lies along the clamp's 12 cm pad and the arc
+keeps its rest curvature in the pad's face plane, as a flat pad pinches it. The left
+arm's ``sleeve_start`` pose (:data:`SLEEVE_START_LEFT`) puts the pad's centre at
+(0.35, -0.10, 1.10) m, in front of the right shoulder (0, -0.18, 1.25) and 15 cm below
+it, the pad horizontal at 34 degrees from the y axis (the left arm cannot hold it
+square to the body that far across), the clamp's tip pointing forward-right-down. The
+opening therefore lies just beyond the pad: settled (500 vertices), its centre is at
+about (0.40, -0.13, 1.06) m, facing up and forward-right (normal about (0.52, -0.36,
+0.77)), the sleeve hanging below it to about z = 0.61 m. The right hand (0.44 m away
+from its shoulder) reaches it from above and outside, clear of the left hand; the
+right arm starts lowered (:data:`RIGHT_ARM_REST`), clear of the cloth.
 
 ``assist``: the same rig dresses a static adult mannequin (see
 :mod:`robodress.hal.sim.mannequin`) standing in front of it with its right arm held
