@@ -18,6 +18,7 @@ from typing import Protocol
 import numpy as np
 
 DEFAULT_RESOLUTION = 1e-3  # [rad]
+_MAX_SPLIT = 8  # most new points per uncovered gap and round
 
 
 class ClearanceSpace(Protocol):
@@ -102,12 +103,27 @@ class MotionChecker:
             if not open_.any():
                 break
             seg, t0, t1, r0, r1 = seg[open_], t0[open_], t1[open_], r0[open_], r1[open_]
-            tm = 0.5 * ((t0 + r0) + (t1 - r1))
-            ok, rm = self._bubbles(A[seg] + tm[:, None] * D[seg], rate[seg])
-            alive[seg[~ok]] = False
-            seg = np.concatenate([seg, seg])
-            t0, t1 = np.concatenate([t0, tm]), np.concatenate([tm, t1])
-            r0, r1 = np.concatenate([r0, rm]), np.concatenate([rm, r1])
+            # Fill each gap between the end bubbles with m points, m from the bubbles' size
+            # (fewer rounds of batched evaluation than bisection).
+            lo, gap = t0 + r0, (t1 - r1) - (t0 + r0)
+            size = np.maximum(np.minimum(r0, r1), 1e-9)
+            m = np.clip(np.ceil(gap / (2.0 * size)), 1, _MAX_SPLIT).astype(int)
+            owner = np.repeat(np.arange(len(seg)), m)
+            rank = np.arange(len(owner)) - np.repeat(np.cumsum(m) - m, m)
+            tm = lo[owner] + gap[owner] * (rank + 0.5) / m[owner]
+            ok, rm = self._bubbles(A[seg[owner]] + tm[:, None] * D[seg[owner]], rate[seg[owner]])
+            alive[seg[owner[~ok]]] = False
+            # New intervals: (t0, p_0), (p_0, p_1), ..., (p_last, t1) for each old interval.
+            first = rank == 0
+            last = rank == m[owner] - 1
+            prev_t = np.where(first, t0[owner], np.roll(tm, 1))
+            prev_r = np.where(first, r0[owner], np.roll(rm, 1))
+            seg_new = np.concatenate([seg[owner], seg[owner[last]]])
+            t0 = np.concatenate([prev_t, tm[last]])
+            t1 = np.concatenate([tm, t1[owner[last]]])
+            r0 = np.concatenate([prev_r, rm[last]])
+            r1 = np.concatenate([rm, r1[owner[last]]])
+            seg = seg_new
         return alive
 
     def valid_prefix(self, a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:

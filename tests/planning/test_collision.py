@@ -69,3 +69,26 @@ def test_obstacles_and_held_joints(rig):
     assert len(checker.pairs) < len(rig.spheres.pairs) + len(checker.fk.moving)
     with pytest.raises(PlanningError):
         ObstacleSpheres(np.zeros((2, 3)), np.array([0.1]))
+
+
+def test_certified_edges_pass_a_dense_recheck(rig):
+    from plan_helpers import dense
+
+    from robodress.planning.motion import MotionChecker
+
+    rng = np.random.default_rng(4)
+    checker = SphereChecker(rig, rig.arm_joint_indices, rig.home)
+    motion = MotionChecker(checker)
+    A = rng.uniform(checker.lower, checker.upper, size=(1500, checker.dim))
+    B = np.clip(A + rng.normal(size=A.shape) * 0.8, checker.lower, checker.upper)
+    keep = checker.is_valid(A) & checker.is_valid(B)
+    A, B = A[keep], B[keep]
+    ok = motion.segments_valid(A, B)
+    assert 0.05 < ok.mean() < 0.995  # both outcomes occur
+    for a, b in zip(A[ok], B[ok]):
+        assert checker.is_valid(dense(np.stack([a, b]), 0.005)).all()
+    # Rejected edges really collide (at the 1e-3 rad resolution) in nearly every case.
+    hits = [
+        not checker.is_valid(dense(np.stack([a, b]), 0.001)).all() for a, b in zip(A[~ok], B[~ok])
+    ]
+    assert np.mean(hits) > 0.9
