@@ -80,7 +80,7 @@ def test_certified_edges_pass_a_dense_recheck(rig):
     checker = SphereChecker(rig, rig.arm_joint_indices, rig.home)
     motion = MotionChecker(checker)
     A = rng.uniform(checker.lower, checker.upper, size=(1500, checker.dim))
-    B = np.clip(A + rng.normal(size=A.shape) * 0.8, checker.lower, checker.upper)
+    B = np.clip(A + rng.normal(size=A.shape) * 2.0, checker.lower, checker.upper)
     keep = checker.is_valid(A) & checker.is_valid(B)
     A, B = A[keep], B[keep]
     ok = motion.segments_valid(A, B)
