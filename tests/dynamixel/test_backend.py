@@ -189,6 +189,21 @@ def test_a_failed_read_blocks_the_next_write(make, rig):
         assert emu.goal_log()[14]
 
 
+def test_a_late_reply_is_not_taken_for_fresh_data(make, rig, tmp_path):
+    be, emu = make(variant(tmp_path, read_retries=0))
+    with be:
+        q = be.read_state().q
+        be.wait_for_tick()
+        emu.hold_next_reply()
+        be.wait_for_tick()  # no reply: this read fails
+        assert be.send_positions(q).held
+        be.wait_for_tick()  # the late reply arrives first now: its Realtime Tick is 20 ms old
+        report = be.send_positions(q)
+        assert report.held and "failed" in report.reasons[0]
+        be.wait_for_tick()
+        assert not be.send_positions(q).held
+
+
 def test_dropped_and_corrupted_replies_are_retried(make, rig):
     be, emu = make()
     with be:

@@ -147,6 +147,7 @@ class DynamixelBackend(Backend):
         self._last_written: np.ndarray | None = None
         self._stop_done = False
         self._unresponsive: set[int] = set()
+        self._sampled: dict[int, tuple[float, int]] = {}  # id -> (host time [s], tick [ms])
         self._gripper_target: float | None = None
 
     @property
@@ -204,6 +205,7 @@ class DynamixelBackend(Backend):
         self._reader = bus.group_reader(self.layout.address, self.layout.size, self.ids,
                                         self.fast_sync_read)
         self._subset_readers.clear()
+        self._sampled.clear()
         self.safety.clear()
         self._unresponsive.clear()
         now = self._clock()
@@ -286,22 +288,31 @@ class DynamixelBackend(Backend):
         reader = self._reader
         started = self._clock()
         unresponsive: list[int] = []
+        probed: set[int] = set()
+        read_at: dict[int, float] = {}
         for attempt in range(self.config.safety.read_retries + 1):
             t0 = self._clock()
             self.bus.group_read(reader)
             for i, data in reader.received.items():
-                values[i] = self.layout.decode(data)
+                v = self.layout.decode(data)
+                if not self._is_stale(i, v["tick"], t0):
+                    values[i] = v
+                    read_at[i] = t0
             pending = [i for i in self.ids if i not in values]
             if not pending:
                 break
-            if probe and attempt == 0:
-                unresponsive = self._probe(pending[0])
+            # A servo that stops answering cuts the chain there; a lost reply loses it all.
+            cut = len(pending) < len(reader.ids) or attempt > 0
+            if probe and cut and pending[0] not in probed:
+                probed.add(pending[0])
+                unresponsive += self._probe(pending[0])
             took = self._clock() - t0
             if self._clock() + took > deadline:
                 break
             reader = self._subset_reader(tuple(pending))
-        for i in values:
+        for i, v in values.items():
             self._unresponsive.discard(i)
+            self._sampled[i] = (read_at[i], v["tick"])
         ok = len(values) == len(self.ids)
         self._store(values, started, ok)
         t = self._clock()
@@ -313,6 +324,19 @@ class DynamixelBackend(Backend):
             voltage={i: v["voltage"] * 0.1 for i, v in values.items()},
             unresponsive=tuple(unresponsive),
         )
+
+    def _is_stale(self, dxl_id: int, tick: int, t_read: float) -> bool:
+        """True when a reply's Realtime Tick lags the host clock by half a period or more.
+
+        A late reply to an earlier read (it arrived after that read gave up) must not
+        pass for fresh data.
+        """
+        last = self._sampled.get(dxl_id)
+        if last is None:
+            return False
+        t_last, tick_last = last
+        advance_ms = (tick - tick_last) % 32768
+        return advance_ms < (t_read - t_last) * 1000.0 - 500.0 * self._dt
 
     def _probe(self, dxl_id: int) -> list[int]:
         """Ping the first servo that did not answer; report it when it stays silent."""

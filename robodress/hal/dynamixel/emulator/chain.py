@@ -9,8 +9,9 @@ Read reply is one unstuffed packet in which each servo appends
 servo also silences the ones after it in the list.
 
 Faults (all per reply, drawn from a seeded ``random.Random``): dropped replies,
-corrupted replies (one byte flipped), a silenced servo, hardware errors, and a
-vanished port (handled by the server).
+corrupted replies (one byte flipped), late replies (held back and sent just
+before the next reply, after the host gave up on them), a silenced servo,
+hardware errors, and a vanished port (handled by the server).
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ class ServoChain:
     faults: FaultConfig = field(default_factory=FaultConfig)
     stats: ChainStats = field(default_factory=ChainStats)
     boot_time: float = 0.0
+    hold_next: int = 0
+    _held: list[bytes] = field(default_factory=list)
 
     @classmethod
     def build(cls, specs: list[ServoSpec], now: float, seed: int = 0) -> ServoChain:
@@ -236,4 +239,11 @@ class ServoChain:
             k = self.rng.randrange(4, len(packet))
             flipped = packet[k] ^ (1 << self.rng.randrange(8))
             packet = packet[:k] + bytes((flipped,)) + packet[k + 1 :]
+        if self.hold_next > 0:  # a late reply: it comes out just before the next one
+            self.hold_next -= 1
+            self._held.append(packet)
+            return b""
+        if self._held:
+            packet = b"".join(self._held) + packet
+            self._held.clear()
         return packet

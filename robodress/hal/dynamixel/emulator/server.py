@@ -120,6 +120,9 @@ class _Control:
     def stats(self) -> dict[str, int]:
         return asdict(self._chain.stats)
 
+    def hold_next_reply(self, count: int = 1) -> None:
+        self._chain.hold_next += count
+
     def ids(self) -> list[int]:
         return sorted(self._chain.servos)
 
@@ -285,6 +288,7 @@ class Emulator:
         self._thread: threading.Thread | None = None
         self._proc: subprocess.Popen | None = None
         self._conn: Connection | None = None
+        self._call_lock = threading.Lock()  # one request at a time on the pipe
 
     def start(self) -> Emulator:
         if self.mode == "thread":
@@ -347,8 +351,9 @@ class Emulator:
             return self._server.call(name, args, kwargs)
         if self._conn is None:
             raise HardwareError("the emulator is not running")
-        self._conn.send((name, args, kwargs))
-        status, value = self._conn.recv()
+        with self._call_lock:
+            self._conn.send((name, args, kwargs))
+            status, value = self._conn.recv()
         if status == "error":
             raise HardwareError(str(value))
         return value
@@ -383,6 +388,10 @@ class Emulator:
 
     def stats(self) -> dict[str, int]:
         return self.call("stats")  # type: ignore[return-value]
+
+    def hold_next_reply(self, count: int = 1) -> None:
+        """Hold back the next ``count`` replies; each comes out just before the reply after."""
+        self.call("hold_next_reply", count)
 
     def ids(self) -> list[int]:
         return self.call("ids")  # type: ignore[return-value]
