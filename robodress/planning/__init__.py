@@ -11,6 +11,7 @@ from robodress.planning.planner import (
     JointPath,
     PlannerSettings,
     make_checker,
+    make_chord_check,
     plan_path,
     plan_trajectory,
 )
@@ -27,6 +28,7 @@ __all__ = [
     "SphereChecker",
     "Trajectory",
     "make_checker",
+    "make_chord_check",
     "plan_path",
     "plan_trajectory",
     "rrt_connect",

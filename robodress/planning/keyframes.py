@@ -72,22 +72,27 @@ def drag_nodes(
 
 
 def stretch_targets(
-    anchor: np.ndarray, effector: np.ndarray, distance: float, spacing: float
+    anchor: np.ndarray,
+    effector: np.ndarray,
+    distance: float,
+    spacing: float,
+    direction: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Effector targets along anchor -> effector, beyond the effector's current position.
+    """Effector targets along the stretch direction, beyond the effector's current position.
 
     Args:
         anchor: Anchor node position [m], shape (3,).
         effector: Current effector position [m], shape (3,).
         distance: How far to stretch [m] (> 0).
         spacing: Largest distance between consecutive targets [m] (> 0).
+        direction: Stretch direction, shape (3,); default the seed's, anchor -> effector.
 
     Returns:
         Targets [m], shape (n, 3); the last is ``effector + distance * d``.
     """
     anchor = np.asarray(anchor, dtype=float)
     effector = np.asarray(effector, dtype=float)
-    d = effector - anchor
+    d = effector - anchor if direction is None else np.asarray(direction, dtype=float)
     norm = float(np.linalg.norm(d))
     if norm < 1e-9 or distance <= 0 or spacing <= 0:
         raise PlanningError(

@@ -95,6 +95,31 @@ def make_checker(
     return checker, MotionChecker(checker, settings.resolution)
 
 
+def make_chord_check(
+    rig: RigModel,
+    q_hold: np.ndarray,
+    joints: np.ndarray | None = None,
+    obstacles: ObstacleSpheres | None = None,
+    settings: PlannerSettings | None = None,
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """A batched edge check over full joint vectors, for ``time_parameterize(chord_check=)``.
+
+    Args:
+        rig: The rig.
+        q_hold: Full joint vector holding the joints not in ``joints`` [rad], shape (nq,).
+        joints: The moving joints (default: all arm joints).
+        obstacles: Static obstacle spheres.
+        settings: Planner tuning (margin, resolution).
+    """
+    checker, motion = make_checker(rig, q_hold, joints, obstacles, settings)
+    j = checker.joints
+
+    def check(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        return motion.segments_valid(np.atleast_2d(A)[:, j], np.atleast_2d(B)[:, j])
+
+    return check
+
+
 def plan_path(
     rig: RigModel,
     q_start: np.ndarray,
@@ -241,11 +266,6 @@ def plan_trajectory(
         its samples are certified collision-free too.
     """
     path = plan_path(rig, q_start, q_goal, joints, obstacles, rng, settings)
-    _, motion = make_checker(rig, path.q[0], path.joints, obstacles, settings)
-    j = path.joints
-
-    def chords(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        return motion.segments_valid(A[:, j], B[:, j])
-
+    chords = make_chord_check(rig, path.q[0], path.joints, obstacles, settings)
     traj = time_parameterize(path, limits, rig.control_dt if dt is None else dt, chords)
     return traj, path

@@ -87,3 +87,29 @@ def test_unreachable_keyframe_raises(rig, ik):
     solve, _ = ik
     with pytest.raises(IKError):
         solve_keyframes(np.array([[2.0, 0.0, 1.0]]), rig.home, solve)
+
+
+def test_drag_legs_timed_with_checked_ticks(rig, ik):
+    from robodress.planning import make_chord_check, time_parameterize
+    from robodress.safety import CommandFilter, JointLimits
+
+    solve, obstacles = ik
+    keys = solve_keyframes(
+        drag_nodes(LIMB, RADII, np.array([0.0, 0.0, 1.0]), 0.06), rig.home, solve
+    )
+    joints = np.array(rig.effector("r_hand").chain)
+    path = plan_through_keyframes(rig, rig.home, keys, joints, np.random.default_rng(1), obstacles)
+    check = make_chord_check(rig, rig.home, joints, obstacles)
+    limits = JointLimits.from_rig(rig)
+    traj = time_parameterize(path, limits, rig.control_dt, chord_check=check)
+    assert check(traj.q[:-1], traj.q[1:]).all()
+    f = CommandFilter(limits, rig.control_dt)
+    f.reset(traj.q[0])
+    assert not any(f.apply(q).clipped.any() for q in traj.q[1:])
+
+
+def test_stretch_with_explicit_direction():
+    t = stretch_targets(np.zeros(3), np.array([0.0, 0.0, -0.3]), 0.1, 0.05, np.array([1.0, 0, 0]))
+    np.testing.assert_allclose(t[-1], [0.1, 0.0, -0.3])
+    with pytest.raises(PlanningError):
+        stretch_targets(np.zeros(3), np.zeros(3), 0.1, 0.05)

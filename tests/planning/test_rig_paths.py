@@ -160,3 +160,13 @@ def test_start_overlapping_within_tolerance_leaves_without_going_deeper(rig, que
     with pytest.raises(PlanningError) as err:
         plan_path(rig, deep, q["q_goal"], joints=j, rng=np.random.default_rng(0))
     assert err.value.status == PlanStatus.START_INVALID
+
+
+def test_zero_length_query(rig):
+    from robodress.planning import time_parameterize
+    from robodress.safety import JointLimits
+
+    path = plan_path(rig, rig.home, rig.home, rng=np.random.default_rng(0))
+    assert np.array_equal(path.q[0], rig.home) and np.array_equal(path.q[-1], rig.home)
+    traj = time_parameterize(path, JointLimits.from_rig(rig), rig.control_dt)
+    assert len(traj.q) == 1
