@@ -10,7 +10,9 @@ seconds per wall second over the ticks of the scripted run in which the cloth to
 the arm (the ``sleeve`` scene, the right arm raised, brought above-outside the opening,
 into it and 30 cm down the sleeve, then the clamp drags the armhole 15 cm up the arm
 toward the shoulder), at about 500 and 1000 garment vertices; ``*_whole_run``
-counts every tick. The last stdout line is JSON.
+counts every tick. Baseline physics in the same run: MuJoCo's default pyramidal friction
+cones instead of the twin's elliptic ones (``rtf_500_pyramidal``). The last stdout line
+is JSON.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import argparse
 import json
 import time
 
+import mujoco
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -108,8 +111,10 @@ def scripted_targets(scene, data, seg_s: float, dt: float) -> list[np.ndarray]:
     return targets
 
 
-def run(n_vertices: int, seg_s: float) -> dict[str, float]:
+def run(n_vertices: int, seg_s: float, pyramidal: bool = False) -> dict[str, float]:
     scene = build_scene(SceneParams(scene="sleeve", n_vertices=n_vertices))
+    if pyramidal:  # the baseline physics choice: MuJoCo's default friction cones
+        scene.model.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
     layers = TwoLayerMesh.from_garment(scene.garment)
     ticks, steps, contacts = [], [], []
     targets = scripted_targets(scene, scene.make_data(), seg_s, scene.rig.control_dt)
@@ -157,6 +162,7 @@ def main() -> None:
     seg = 0.8 if args.quick else 2.0
     r500 = run(500, seg)
     r1000 = run(1000, seg)
+    r500p = run(500, seg, pyramidal=True)
     out = {
         "hal_overhead_ratio": r500["overhead"],
         "rtf_500": r500["rtf_contact"],
@@ -164,6 +170,8 @@ def main() -> None:
         "rtf_500_whole_run": r500["rtf_run"],
         "rtf_1000_whole_run": r1000["rtf_run"],
         "hal_overhead_ratio_1000": r1000["overhead"],
+        "rtf_500_pyramidal": r500p["rtf_contact"],
+        "elliptic_over_pyramidal_500": r500["rtf_contact"] / r500p["rtf_contact"],
         "n_vertices_500": r500["n_vertices"],
         "n_vertices_1000": r1000["n_vertices"],
         "cloth_contacts_median_500": r500["median_contacts"],
@@ -173,7 +181,7 @@ def main() -> None:
         "quick": args.quick,
     }
     if not args.json:
-        for name, r in (("~500", r500), ("~1000", r1000)):
+        for name, r in (("~500", r500), ("~1000", r1000), ("~500 pyramidal", r500p)):
             print(
                 f"{name} vertices ({r['n_vertices']}): rtf in cloth contact "
                 f"{r['rtf_contact']:.3f} ({r['contact_s']:.1f} s, median "

@@ -76,3 +76,13 @@ def test_pad_frames_put_the_opening_across_the_pad():
     up2, n2 = pad_plane_frame(u, tip)
     assert up2 @ tip < 0 and n2[2] > 0 and abs(up2 @ n2) < 1e-12
     np.testing.assert_allclose(rotation_about(u / np.linalg.norm(u), 0.3) @ u, u, atol=1e-12)
+
+
+def test_named_start_poses_are_the_scene_layouts(rig):
+    from robodress.hal.sim.scenes import layout, named_poses
+
+    poses = named_poses()
+    for pose, scene in (("sleeve_start", "sleeve"), ("assist_start", "assist")):
+        q = np.array([poses[pose][n] for n in rig.joint_names])
+        np.testing.assert_allclose(q, layout(scene).q_start)
+        assert np.all(q >= rig.q_min) and np.all(q <= rig.q_max)

@@ -75,6 +75,31 @@ class SceneLayout:
     arc_in_pad_plane: bool
 
 
+ARM_JOINTS = (
+    "shoulder_pitch",
+    "shoulder_roll",
+    "shoulder_yaw",
+    "elbow",
+    "wrist_pitch",
+    "wrist_roll",
+)
+
+
+def named_poses() -> dict[str, dict[str, float]]:
+    """The scenes' start poses by name, as joint name -> angle [rad] (for task files).
+
+    ``sleeve_start``: left arm holding the sleeve in front of the right shoulder, right
+    arm lowered. ``assist_start``: left arm holding the sleeve over the mannequin's fist.
+    """
+    out = {}
+    for name, left in (("sleeve_start", SLEEVE_START_LEFT), ("assist_start", ASSIST_START_LEFT)):
+        pose = {f"l_{j}": float(v) for j, v in zip(ARM_JOINTS, left)}
+        pose["l_clamp"] = CLAMP_CLOSED
+        pose.update({f"r_{j}": float(v) for j, v in zip(ARM_JOINTS, RIGHT_ARM_REST)})
+        out[name] = pose
+    return out
+
+
 def _q(left: tuple[float, ...], right: tuple[float, ...]) -> np.ndarray:
     return np.array([*left, CLAMP_CLOSED, *right], dtype=float)
 
