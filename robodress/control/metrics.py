@@ -46,6 +46,34 @@ def sleeve_on_arm(feature_points: np.ndarray, polyline: np.ndarray) -> float:
     return max(limb_progress(feature_points, polyline), 0.0)
 
 
+def loop_winding(loop_points: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """How many times a closed loop winds around the line through segment a -> b.
+
+    The loop is projected onto the plane perpendicular to the segment and its angle
+    around the line is unwrapped: 1.0 (or -1.0) means the loop goes once around the
+    limb, whatever its shape, so a crumpled armhole still counts as encircling the arm.
+    """
+    d = b - a
+    d = d / np.linalg.norm(d)
+    e1 = np.cross(d, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.cross(d, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    rel = loop_points - a
+    angles = np.arctan2(rel @ e2, rel @ e1)
+    steps = np.diff(np.append(angles, angles[0]))
+    steps = (steps + np.pi) % (2 * np.pi) - np.pi
+    return float(steps.sum() / (2 * np.pi))
+
+
+def encircles(loop_points: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the loop winds once around segment a -> b with its centre along the segment."""
+    d = b - a
+    t = float((loop_points.mean(axis=0) - a) @ d / (d @ d))
+    return 0.0 <= t <= 1.0 and abs(loop_winding(loop_points, a, b)) > 0.5
+
+
 @dataclass(frozen=True)
 class SpeedReport:
     """Measured joint speeds against their limits.

@@ -31,6 +31,8 @@ from robodress.planning import ObstacleSpheres
 
 log = logging.getLogger(__name__)
 
+SHOULDER_EXTENSION = 0.08  # [m] the limb polyline's last segment extended for the end test
+
 
 def pose_vector(rig: RigModel, base: np.ndarray, pose: dict[str, float]) -> np.ndarray:
     """A full joint vector: ``base`` with the named joints of ``pose`` set."""
@@ -230,7 +232,15 @@ def final_metrics(
     upper = metrics.upper_arm_ratio(feature_pts, poly)
     on_arm = metrics.sleeve_on_arm(feature_pts, poly)
     # The arm passes through the armhole's polygon at the end: some limb segment crosses it.
-    through = any(feature_crossed(feature_pts, a, b) for a, b in zip(poly[:-1], poly[1:]))
+    # The last segment runs on past the shoulder joint (into the shoulder's own width),
+    # so a sleeve pulled right up to the shoulder still counts.
+    ext = poly.copy()
+    last = ext[-1] - ext[-2]
+    ext[-1] = ext[-1] + SHOULDER_EXTENSION * last / np.linalg.norm(last)
+    through = any(
+        feature_crossed(feature_pts, a, b) or metrics.encircles(feature_pts, a, b)
+        for a, b in zip(ext[:-1], ext[1:])
+    )
     capsules = [(p0, p1, r) for _, p0, p1, r in backend.capsules_world()]
     pierced_now = pierced(vertices, edges, capsules)
     was_pierced = observer.ever_pierced or pierced_now
@@ -273,13 +283,54 @@ def final_metrics(
 
 @dataclass
 class TrialVariation:
-    """Randomised variation of a trial (the evaluation's axes)."""
+    """Randomised variation of a trial (the evaluation's axes).
+
+    Attributes:
+        n_vertices: Garment resolution (the task's when None).
+        start_delta: Added to the start pose [rad], shape (nq,) or empty: moves the
+            holding clamp, and with it the garment's initial pose.
+        tilt_deg: Rotation of the held rim about the clamp's pad axis [deg].
+        friction_scale: Factor on the cloth's friction.
+        stiffness_scale: Factor on the cloth's edge stiffness (1 / solref time constant).
+    """
 
     n_vertices: int | None = None
-    garment_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    garment_yaw_deg: float = 0.0
+    start_delta: tuple[float, ...] = ()
+    tilt_deg: float | None = None
     friction_scale: float = 1.0
     stiffness_scale: float = 1.0
+
+    @classmethod
+    def sample(
+        cls,
+        rng: np.random.Generator,
+        rig: RigModel,
+        kin: MujocoKinematics,
+        q_start: np.ndarray,
+        holder: str,
+        resolutions: tuple[int, ...] = (528, 1020),
+        shift: float = 0.02,
+        tilt_deg: float = 10.0,
+        scale: float = 0.2,
+    ) -> TrialVariation:
+        """A random variation of a trial.
+
+        The holder moves up to ``shift`` [m], the rim tilts up to ``tilt_deg``, friction
+        and stiffness vary within +-``scale``, and the resolution is one of ``resolutions``.
+        """
+        chain = list(rig.effector(holder).chain)
+        jac, _ = kin.site_jacobian(q_start, holder)
+        J = jac[:, chain]
+        dp = rng.uniform(-shift, shift, 3)
+        dq = np.zeros(rig.nq)
+        dq[chain] = np.linalg.lstsq(J, dp, rcond=None)[0]
+        return cls(
+            n_vertices=int(rng.choice(resolutions)),
+            start_delta=tuple(float(x) for x in dq),
+            tilt_deg=float(rng.uniform(-tilt_deg, tilt_deg)),
+            friction_scale=float(rng.uniform(1 - scale, 1 + scale)),
+            stiffness_scale=float(rng.uniform(1 - scale, 1 + scale)),
+        )
 
 
 def scene_params(
@@ -298,8 +349,9 @@ def scene_params(
     }
     if task.hold.arc_in_pad_plane is not None:
         params["arc_in_pad_plane"] = task.hold.arc_in_pad_plane
-    if task.hold.tilt_deg is not None:
-        params["tilt_deg"] = task.hold.tilt_deg
+    tilt = (task.hold.tilt_deg or 0.0) + (variation.tilt_deg or 0.0)
+    if task.hold.tilt_deg is not None or variation.tilt_deg is not None:
+        params["tilt_deg"] = tilt
     return params
 
 
@@ -340,6 +392,8 @@ def run_trial(
     variation = variation or TrialVariation()
     rig = rig or load_rig(task.rig)
     q_start = pose_vector(rig, rig.home, task.poses[task.start_pose])
+    if variation.start_delta:
+        q_start = rig.clip_to_limits(q_start + np.asarray(variation.start_delta))
     scene = build_scene(scene_params(task, variation, q_start), rig=rig)
     world = world_from_scene(scene, rig)
     check_task(task, task_path, rig, world)

@@ -242,7 +242,8 @@ def load_rig(path: str | Path | None = None) -> RigModel:
         mj_model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as exc:  # MuJoCo reports XML and compile errors as ValueError
         detail = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
-        raise ModelError(path, None, f"MuJoCo cannot compile it: {detail or 'compile error'}") from None
+        detail = detail or "compile error"
+        raise ModelError(path, None, f"MuJoCo cannot compile it: {detail}") from None
     return rig_from_mjmodel(mj_model, path)
 
 
