@@ -24,6 +24,8 @@ from robodress.model import load_rig
 from robodress.planning.planner import PlannerSettings, make_checker, plan_path, smooth_path
 from robodress.planning.rrt_connect import rrt_connect
 from robodress.planning.smoothing import path_length
+from robodress.planning.timing import time_parameterize
+from robodress.safety import JointLimits
 
 QUERIES = Path(__file__).parent / "data" / "plan_queries.json"
 RECHECK_STEP = 0.005  # [rad]
@@ -220,6 +222,12 @@ def run_ompl(checker, motion, a, b, seed: int) -> tuple[float, np.ndarray | None
     return dt, np.array([path.getState(i)[0:d] for i in range(path.getStateCount())])
 
 
+def timed_duration(rig, checker, path: np.ndarray) -> float:
+    """Duration of the path timed at the rig's limits and control rate [s]."""
+    traj = time_parameterize(checker.full(path), JointLimits.from_rig(rig), rig.control_dt)
+    return traj.duration
+
+
 def split_times(rig, qs, qg, joints, settings, seed) -> dict:
     """The same query again, RRT-Connect and smoothing timed apart [ms]."""
     checker, motion = make_checker(rig, qs, joints, settings=settings)
@@ -309,6 +317,7 @@ def main() -> None:
             if ours is not None:
                 row.update(split_times(rig, qs_, qg, joints, settings, k))
             if ours is not None:
+                row["duration_s"] = timed_duration(rig, checker, ours)
                 row["valid"] = recheck(checker, ours)
                 row["length"] = path_length(ours)
                 row["start_exact"] = bool(np.array_equal(path.q[0], qs_))
@@ -320,6 +329,7 @@ def main() -> None:
                 if p_o is not None:
                     row["ompl_length"] = path_length(p_o)
                     row["ompl_valid"] = recheck(checker, p_o)
+                    row["ompl_duration_s"] = timed_duration(rig, checker, p_o)
             rows.append(row)
             print(
                 f"{dim:2d}-D {k:2d} {q['kind']:6s} ours {row['ms']:7.1f} ms "
@@ -367,6 +377,10 @@ def summarize(rows: list[dict], no_ompl: bool) -> dict:
                 "median_ratio_vs_ompl_6d": float(np.median(ms(6)) / np.median(ms(6, "ompl_ms"))),
                 "length_ratio_vs_ompl": float(
                     np.median([r["length"] / r["ompl_length"] for r in both])
+                ),
+                "duration_median_s_12d": float(np.median(ms(12, "duration_s"))),
+                "duration_ratio_vs_ompl": float(
+                    np.median([r["duration_s"] / r["ompl_duration_s"] for r in both])
                 ),
                 "ompl_solved_fraction": sum("ompl_length" in r for r in rows) / len(rows),
                 "ompl_valid_fraction": sum(bool(r.get("ompl_valid")) for r in rows) / len(rows),

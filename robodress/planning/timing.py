@@ -27,8 +27,9 @@ from robodress.errors import PlanningError
 from robodress.safety import JointLimits, command_box
 
 _MARGIN = 0.97  # fraction of the speed and acceleration limits the profile aims for
-_SLOWDOWN = 1.15  # time stretch per failed replay
-_MAX_TRIES = 40
+_SLOWDOWN = 1.15  # time stretch per failed replay without a vertex near the clip
+_CORNER_SLOWDOWN = 0.8  # corner speed factor per failed replay near a vertex
+_MAX_TRIES = 60
 log = logging.getLogger(__name__)
 
 
@@ -62,15 +63,19 @@ def _vertex_speeds(
     acc: np.ndarray,
     limits: JointLimits,
     dt: float,
+    caps: np.ndarray,
 ) -> np.ndarray:
-    """Largest path speed at each vertex (0 at both ends) [rad/s], shape (n,)."""
+    """Largest path speed at each vertex (0 at both ends) [rad/s], shape (n,).
+
+    ``caps`` (shape (n,)) scales each vertex's corner speed (lowered where a replay clipped).
+    """
     n = len(lengths) + 1
     v = np.zeros(n)
     if n > 2:
         jump = np.abs(u[1:] - u[:-1])  # (n - 2, nq)
         with np.errstate(divide="ignore"):
             corner = np.where(jump > 0, _MARGIN * limits.a_max * dt / jump, np.inf).min(axis=1)
-        v[1:-1] = np.minimum(corner, np.minimum(vs[:-1], vs[1:]))
+        v[1:-1] = np.minimum(corner, np.minimum(vs[:-1], vs[1:])) * caps[1:-1]
     for k in range(n - 1):
         v[k + 1] = min(v[k + 1], np.sqrt(v[k] ** 2 + 2.0 * acc[k] * lengths[k]))
     for k in range(n - 2, -1, -1):
@@ -118,23 +123,24 @@ def _arc_length_at(
     return np.minimum(cum[seg] + s, cum[seg + 1])
 
 
-def _first_clip(q: np.ndarray, limits: JointLimits, dt: float) -> int:
-    """Index of the first sample the safety filter would clip, or -1 (hold after the end)."""
-    q_cmd = q[0]
-    v_cmd = np.zeros_like(q_cmd)
-    fresh = True
-    for k in list(range(1, len(q))) + [len(q) - 1]:  # the last repeat: holding the goal
-        box = command_box(limits, q_cmd, v_cmd, dt, use_acceleration=not fresh)
-        if np.any(q[k] < box.lower - 1e-12) or np.any(q[k] > box.upper + 1e-12):
-            return k
-        v_cmd = (q[k] - q_cmd) / dt
-        q_cmd = q[k]
-        fresh = False
-    return -1
+def _clipped_ticks(q: np.ndarray, limits: JointLimits, dt: float) -> np.ndarray:
+    """Ticks whose sample the safety filter would clip (tick len(q) = holding the goal).
+
+    Replays :func:`robodress.safety.command_box` for every tick at once: while nothing is
+    clipped, the filter's last command and velocity are the trajectory's own.
+    """
+    nxt = np.concatenate([q[1:], q[-1:]])
+    vel = np.concatenate([np.zeros((1, q.shape[1])), np.diff(q, axis=0) / dt])
+    first = command_box(limits, q[0], vel[0], dt, use_acceleration=False)
+    rest = command_box(limits, q[1:], vel[1:], dt, use_acceleration=True)
+    lower = np.vstack([first.lower[None], rest.lower])
+    upper = np.vstack([first.upper[None], rest.upper])
+    bad = np.any((nxt < lower - 1e-12) | (nxt > upper + 1e-12), axis=1)
+    return np.flatnonzero(bad) + 1
 
 
 def _sample_piece(
-    P: np.ndarray, limits: JointLimits, dt: float, stretch: float
+    P: np.ndarray, limits: JointLimits, dt: float, stretch: float, caps: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sample one piece (rest to rest) of a polyline; (q (m, nq), arc length (m,)).
 
@@ -148,7 +154,7 @@ def _sample_piece(
         au = np.abs(u)
         vs = _MARGIN * np.where(au > 0, limits.v_max / au, np.inf).min(axis=1)
         acc = _MARGIN * np.where(au > 0, limits.a_max / au, np.inf).min(axis=1)
-    v = _vertex_speeds(u, lengths, vs, acc, limits, dt)
+    v = _vertex_speeds(u, lengths, vs, acc, limits, dt, caps)
     peak, t1, t2, t3 = _segment_profiles(lengths, v, vs, acc)
     start_t = np.concatenate([[0.0], np.cumsum(t1 + t2 + t3)])
     cum = np.concatenate([[0.0], np.cumsum(lengths)])
@@ -207,16 +213,27 @@ def time_parameterize(
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
     stops = {0, len(P) - 1}
     stretch = 1.0
+    caps = np.ones(len(P))
     for _ in range(_MAX_TRIES):
         bounds = sorted(stops)
         qs, ss = [P[:1]], [np.zeros(1)]
         for a, b in zip(bounds[:-1], bounds[1:]):
-            q, s = _sample_piece(P[a : b + 1], limits, dt, stretch)
+            q, s = _sample_piece(P[a : b + 1], limits, dt, stretch, caps[a : b + 1])
             qs.append(q[1:])
             ss.append(s[1:] + cum[a])
         q, s = np.concatenate(qs), np.concatenate(ss)
-        if _first_clip(q, limits, dt) >= 0:
-            stretch *= _SLOWDOWN
+        bad = _clipped_ticks(q, limits, dt)
+        if len(bad):
+            # Slow down at the vertices inside each clipped tick's window (the corners whose
+            # velocity jumps add up), and everywhere only when a clip has no vertex near it.
+            s_ext = np.concatenate([s, s[-1:]])
+            lo, hi = s_ext[np.maximum(bad - 2, 0)], s_ext[bad]
+            near = (cum[None, 1:-1] >= lo[:, None] - 1e-12) & (
+                cum[None, 1:-1] <= hi[:, None] + 1e-12
+            )
+            caps[1:-1][near.any(axis=0)] *= _CORNER_SLOWDOWN
+            if not near.any(axis=1).all():
+                stretch *= _SLOWDOWN
             continue
         if chord_check is None:
             return Trajectory(np.arange(len(q)) * dt, q)

@@ -67,7 +67,8 @@ def test_slower_limits_take_longer(rig, planned):
     assert slow.duration > 1.5 * fast.duration
     # No faster than the slowest joint's travel at full speed allows.
     travel = np.abs(np.diff(path.q, axis=0)).sum(axis=0)
-    assert fast.duration >= (travel / JointLimits.from_rig(rig).v_max).max()
+    bound = (travel / JointLimits.from_rig(rig).v_max).max()
+    assert bound <= fast.duration <= 1.6 * bound + 0.6  # speed-bound, plus ramps and corners
 
 
 def test_single_point_and_bad_input(rig):
