@@ -92,3 +92,48 @@ def test_certified_edges_pass_a_dense_recheck(rig):
         not checker.is_valid(dense(np.stack([a, b]), 0.001)).all() for a, b in zip(A[~ok], B[~ok])
     ]
     assert np.mean(hits) > 0.9
+
+
+TILTED = """
+<mujoco>
+  <compiler angle="radian" autolimits="true"/>
+  <size nuser_jnt="2"/>
+  <worldbody>
+    <geom type="sphere" group="3" pos="0 0 0" size="0.1" contype="2" conaffinity="2"/>
+    <body name="a" pos="0 0 0.3" quat="0.9 0.1 0.3 0.2">
+      <joint name="j0" axis="1 1 0" range="-2 2" user="1 5"/>
+      <joint name="j1" axis="0 0.6 0.8" pos="0.05 0 0" range="-2 2" user="1 5"/>
+      <geom type="sphere" group="3" pos="0.2 0.05 0" size="0.04" contype="2" conaffinity="2"/>
+      <body name="b" pos="0.3 0 0">
+        <joint name="j2" axis="0.3 -0.5 0.8" range="-2 2" user="1 5"/>
+        <geom type="sphere" group="3" pos="0.1 0.1 -0.05" size="0.03" contype="2" conaffinity="2"/>
+        <body name="c" pos="0.2 0 0">
+          <joint name="j3" axis="0 0 1" range="-2 2" user="1 5"/>
+          <geom type="sphere" group="3" pos="0.1 0 0" size="0.03" contype="2" conaffinity="2"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_general_axes_fk_and_rate_bound():
+    """Tilted hinge axes and body rotations (the Rodrigues path), checked against MuJoCo."""
+    import mujoco
+
+    from robodress.model.rig import rig_from_mjmodel
+
+    rig = rig_from_mjmodel(mujoco.MjModel.from_xml_string(TILTED))
+    kin = MujocoKinematics(rig)
+    rng = np.random.default_rng(5)
+    for joints in (np.arange(4), np.array([1, 3])):
+        hold = rig.random_configuration(rng)
+        checker = SphereChecker(rig, joints, hold)
+        assert len(checker.pairs) >= 2
+        Q = rng.uniform(checker.lower, checker.upper, size=(50, len(joints)))
+        for q, c in zip(Q, checker.fk.centers(Q)):
+            np.testing.assert_allclose(c, kin.sphere_centers(checker.full(q)[0]), atol=1e-12)
+        dQ = rng.normal(size=Q.shape) * 0.1
+        change = np.abs(checker.clearances(Q + dQ) - checker.clearances(Q))
+        assert (change <= np.abs(dQ) @ checker.weights.T + 1e-12).all()

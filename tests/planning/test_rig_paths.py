@@ -170,3 +170,16 @@ def test_zero_length_query(rig):
     assert np.array_equal(path.q[0], rig.home) and np.array_equal(path.q[-1], rig.home)
     traj = time_parameterize(path, JointLimits.from_rig(rig), rig.control_dt)
     assert len(traj.q) == 1
+
+
+def test_every_shipped_query_gives_a_free_timed_path(rig, queries):
+    from robodress.planning import plan_trajectory
+    from robodress.safety import JointLimits
+
+    limits = JointLimits.from_rig(rig)
+    for k, q in enumerate(queries):
+        traj, path = plan_trajectory(
+            rig, q["q_start"], q["q_goal"], limits, np.random.default_rng(k), joints=q["joints"]
+        )
+        assert np.array_equal(traj.q[0], q["q_start"])
+        assert mujoco_min_distance(rig, dense(traj.q)).min() >= -1e-9, k
