@@ -65,8 +65,9 @@ class JointPath:
         q: Waypoints as full joint vectors [rad], shape (n, nq); row 0 is the start exactly,
             the last row the goal exactly; joints not in ``joints`` are constant.
         joints: Indices of the joints that move, shape (d,).
-        nodes: RRT nodes grown (0 when the straight line was free).
+        nodes: RRT nodes in both trees (2 when the straight line was free).
         raw_length: L2 length of the RRT path before shortening [rad].
+        info: Extra notes (e.g. ``keyframes`` for a path joined through keyframes).
     """
 
     q: np.ndarray
