@@ -166,6 +166,11 @@ def plan_path(
             PlanStatus.INVALID_INPUT.value, f"the goal moves joints {held.tolist()} not planned for"
         )
     checker, motion = make_checker(rig, q_start, joints, obstacles, settings)
+    if checker.fixed_clearance < -settings.endpoint_tolerance:
+        raise PlanningError(
+            PlanStatus.START_INVALID.value,
+            f"the held joints alone are in collision ({checker.fixed_clearance:.2e} m)",
+        )
     a = _endpoint(checker, q_start[joints], settings, rng, PlanStatus.START_INVALID, "start")
     b = _endpoint(checker, q_goal[joints], settings, rng, PlanStatus.GOAL_INVALID, "goal")
     result = rrt_connect(

@@ -183,3 +183,14 @@ def test_every_shipped_query_gives_a_free_timed_path(rig, queries):
         )
         assert np.array_equal(traj.q[0], q["q_start"])
         assert mujoco_min_distance(rig, dense(traj.q)).min() >= -1e-9, k
+
+
+def test_held_joints_in_collision(rig):
+    q = rig.home.copy()
+    q[7:13] = [0.0, -0.25, 0.0, 2.4, 0.0, 0.0]  # right forearm folded into the torso
+    goal = q.copy()
+    goal[0] += 0.3
+    with pytest.raises(PlanningError) as err:
+        plan_path(rig, q, goal, joints=np.arange(6), rng=np.random.default_rng(0))
+    assert err.value.status == PlanStatus.START_INVALID
+    assert "held" in str(err.value)
