@@ -98,3 +98,14 @@ def test_settled_state_is_cached_on_disk(tmp_path, monkeypatch, rig):
     other = build_scene(params.replace(friction=0.3), rig=rig)
     assert len(list((tmp_path / "sim").glob("settle-*.npy"))) == 2
     assert other.settled.shape == first.settled.shape
+
+
+def test_self_collision_option_compiles_and_steps_cleanly(rig):
+    scene = build_scene(SceneParams(n_vertices=120, settle_time=0.3, self_collision=True), rig=rig)
+    m = scene.model
+    assert m.flex_contype[scene.flex_id] & m.flex_conaffinity[scene.flex_id]
+    assert m.flex_selfcollide[scene.flex_id] != mujoco.mjtFlexSelf.mjFLEXSELF_NONE
+    d = scene.make_data()
+    for _ in range(100):
+        mujoco.mj_step(m, d)
+    assert warning_counts(d).sum() == 0 and np.all(np.isfinite(d.qpos))
