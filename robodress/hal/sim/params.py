@@ -30,6 +30,7 @@ class SceneParams:
         n_vertices: Target number of garment vertices (the sleeve generator rounds it).
         radius: Sleeve radius at the armhole [m].
         length: Sleeve length [m].
+        interior_depth: Depth of the sleeve's ``armhole_target`` ring [m].
         mass: Garment mass [kg].
         friction: Sliding friction between cloth and body (the cloth's value wins).
         edge_solref: Time constant of the edge equalities [s] (smaller = stiffer).
@@ -40,6 +41,9 @@ class SceneParams:
             scene's own choice.
         tilt_deg: Built pose only: rotation of the held rim about the pad axis [deg]
             (the settle lets the sleeve hang from there); None = the scene's own (0).
+        arc_in_pad_plane: The held arc curves in the clamp pad's face plane (the opening
+            lies beyond the pad along the clamp's tip) instead of hanging in a vertical
+            plane; None = the scene's own (``sleeve`` True, ``assist`` False).
         self_collision: Cloth-cloth contact (off by default: it costs and the measured
             working setting had none).
         timestep: Physics step [s], at most 4 ms.
@@ -59,6 +63,7 @@ class SceneParams:
     n_vertices: int = 500
     radius: float = 0.06
     length: float = 0.45
+    interior_depth: float = 0.09
     mass: float = 0.03
     friction: float = 0.5
     edge_solref: float = 0.01
@@ -66,6 +71,7 @@ class SceneParams:
     grip_arc_deg: float = 120.0
     arc_in_pad_plane: bool | None = None
     tilt_deg: float | None = None
+    arc_in_pad_plane: bool | None = None
     self_collision: bool = False
     timestep: float = 0.002
     vertex_damping: float = 2e-5

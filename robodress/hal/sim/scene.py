@@ -138,7 +138,12 @@ def build_scene(
     rig = load_rig() if rig is None else rig
     lay = layout(params.scene)
     if garment is None:
-        garment = make_sleeve(params.radius, params.length, n_vertices=params.n_vertices)
+        garment = make_sleeve(
+            params.radius,
+            params.length,
+            n_vertices=params.n_vertices,
+            interior_depth=params.interior_depth,
+        )
     q_start = lay.q_start if params.q_start is None else np.asarray(params.q_start, float)
     if q_start.shape != (rig.nq,):
         raise SimulationError(f"q_start must have shape ({rig.nq},), got {q_start.shape}")
