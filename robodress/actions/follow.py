@@ -11,7 +11,7 @@ import numpy as np
 
 from robodress.actions.base import ActionContext, Status, StepResult
 from robodress.hal.base import JointState
-from robodress.planning import JointPath, PlannerSettings, plan_path
+from robodress.planning import JointPath, PlannerSettings, make_chord_check, plan_path
 from robodress.planning.timing import Trajectory, time_parameterize
 
 # IK keyframes may touch (the IK's sphere gaps are active at 0 and come back at +-1e-11 m):
@@ -52,7 +52,11 @@ def plan_through(
         nodes += leg.nodes
         q = goal
     path = JointPath(np.vstack(waypoints), joints, nodes)
-    return time_parameterize(path, ctx.backend.limits, ctx.dt), path
+    # The straight steps between ticks are certified collision-free too.
+    chord_check = make_chord_check(
+        ctx.rig, path.q[0], joints, ctx.world.obstacles, settings or PLANNER_SETTINGS
+    )
+    return time_parameterize(path, ctx.backend.limits, ctx.dt, chord_check=chord_check), path
 
 
 class TrajectoryFollower:

@@ -50,7 +50,9 @@ class _Progress:
             if self.current is not None:
                 self.bar.update(1)
             self.current = label
-        self.bar.set_description(f"{label:<10} t={record['t']:5.2f} s")
+        self.bar.set_description(f"{label:<10} t={record['t']:5.2f} s", refresh=False)
+        if tick % 25 == 0:  # a line every half second of sim time, not every tick
+            self.bar.refresh()
 
     def close(self, completed: bool) -> None:
         if completed:

@@ -1,0 +1,93 @@
+"""The controller and the simple primitives on the exact kinematic backend."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepResult
+from robodress.actions.grip import Grip, Idle, Release
+from robodress.actions.track import Track
+from robodress.control.controller import Controller
+from robodress.control.ticklog import TickLog, read_ticklog
+from robodress.control.world import World
+from robodress.hal.kinematic import KinematicBackend
+from robodress.model import MujocoKinematics
+
+
+class Greedy(ActionPrimitive):
+    """Asks for a pose far outside the speed window every tick."""
+
+    kind = "greedy"
+
+    def __init__(self, target: np.ndarray, ticks: int) -> None:
+        super().__init__("greedy")
+        self.target = target
+        self.ticks = ticks
+        self.n = 0
+
+    def step(self, ctx: ActionContext, state) -> StepResult:
+        self.n += 1
+        status = Status.DONE if self.n >= self.ticks else Status.RUNNING
+        return StepResult(self.target, status)
+
+
+def make(rig, tmp_path=None):
+    backend = KinematicBackend(rig)
+    backend.connect()
+    ctx = ActionContext(backend, rig, MujocoKinematics(rig), World(), np.random.default_rng(0))
+    log = TickLog(tmp_path / "ticks.jsonl" if tmp_path else None)
+    return backend, ctx, log
+
+
+def test_track_idle_grip_release_run_in_order_and_are_logged(rig, tmp_path):
+    backend, ctx, log = make(rig, tmp_path)
+    goal = rig.home.copy()
+    goal[rig.joint_index("r_elbow")] += 0.4
+    goal[rig.joint_index("r_shoulder_pitch")] += 0.3
+    actions = [
+        Grip("grip", "l_clamp", "armhole"),
+        Track("track", [goal], np.array([7, 8, 9, 10, 11, 12])),
+        Idle("idle", 0.2),
+        Release("release", "l_clamp"),
+    ]
+    result = Controller(ctx, log).run(actions)
+    log.close()
+    assert result.completed and result.failure is None
+    assert [o.status for o in result.outcomes] == ["done"] * 4
+    np.testing.assert_allclose(backend.read_state().q, goal, atol=1e-6)
+    assert backend.grips == {}
+    _, ticks = read_ticklog(tmp_path / "ticks.jsonl")
+    assert {t["action"] for t in ticks} == {"grip", "track", "idle", "release"}
+    assert result.clips == 0  # a timed trajectory never needs clipping
+    q = np.array([t["q_cmd"] for t in ticks])
+    speed = np.abs(np.diff(q, axis=0)) / rig.control_dt
+    assert np.all(speed <= rig.v_max + 1e-6)
+
+
+def test_the_safety_filter_catches_an_action_that_asks_for_too_much(rig):
+    backend, ctx, log = make(rig)
+    far = rig.q_max + 1.0
+    result = Controller(ctx, log).run([Greedy(far, ticks=30)])
+    assert result.completed
+    assert result.clips == 30
+    q = np.array([r["q_cmd"] for r in log.records])
+    assert np.all(q <= rig.q_max + 1e-12)
+    assert np.all(np.abs(np.diff(q, axis=0)) <= rig.v_max * rig.control_dt + 1e-12)
+
+
+def test_an_error_inside_an_action_ends_in_a_safe_stop_with_a_failure_class(rig):
+    backend, ctx, log = make(rig)
+    goal = rig.home.copy()
+    goal[rig.joint_index("r_elbow")] = 5.0  # outside the joint range: the planner refuses
+    result = Controller(ctx, log).run([Track("track", [goal], np.array([10]))])
+    assert not result.completed
+    assert result.failure == "IK or planning failure"
+    assert "goal" in result.reason
+
+
+@pytest.mark.parametrize("bad", ["left_foot"])
+def test_grip_on_an_unknown_effector_fails_cleanly(rig, bad):
+    backend, ctx, log = make(rig)
+    result = Controller(ctx, log).run([Grip("grip", bad, "armhole")])
+    assert not result.completed and "left_foot" in result.reason
