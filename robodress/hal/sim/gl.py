@@ -10,6 +10,7 @@ llvmpipe renders on the CPU (Debian packages ``libegl1 libgl1-mesa-dri`` for EGL
 
 from __future__ import annotations
 
+import ctypes.util
 import logging
 import os
 
@@ -25,6 +26,7 @@ GL_HELP = (
     "libegl1 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa), or set MUJOCO_GL"
 )
 _OFFSCREEN = ("egl", "osmesa")
+_LIBRARY = {"egl": "EGL", "osmesa": "OSMesa"}
 
 
 def _context_class(name: str):  # noqa: ANN202 - a GLContext class of mujoco's
@@ -46,7 +48,19 @@ def open_gl(width: int, height: int, backend: str | None = None):  # noqa: ANN20
         DependencyError: No backend works (the message names the packages).
     """
     env = os.environ.get("MUJOCO_GL", "").strip().lower()
-    names = [backend] if backend else ([env] if env in (*_OFFSCREEN, "glfw") else [*_OFFSCREEN])
+    pyopengl = os.environ.get("PYOPENGL_PLATFORM", "").strip().lower()
+    if backend:
+        names = [backend]
+    elif env in (*_OFFSCREEN, "glfw"):
+        names = [env]
+    elif pyopengl in _OFFSCREEN:  # PyOpenGL is bound to one platform per process
+        names = [pyopengl]
+    else:
+        # Only try a platform whose library exists: a failed EGL import would bind
+        # PyOpenGL to EGL and block OSMesa in this process.
+        names = [n for n in _OFFSCREEN if ctypes.util.find_library(_LIBRARY[n])]
+        if not names:
+            raise DependencyError(f"{GL_HELP} (neither libEGL nor libOSMesa found)")
     errors = []
     for name in names:
         try:
