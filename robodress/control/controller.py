@@ -86,6 +86,7 @@ class Controller:
         t0 = backend.read_state().stamp
         tick = 0
         consecutive_overruns = 0
+        slowed = False
         try:
             for action in actions:
                 state = backend.read_state()
@@ -129,6 +130,11 @@ class Controller:
                         result.overruns += 1
                         consecutive_overruns += 1
                         log.warning("tick %d overran: %.1f ms", tick, tick_ms)
+                        if consecutive_overruns == self.max_overruns and not slowed:
+                            # Late ticks mean late corrections: halve every joint's speed.
+                            backend.filter.limits = backend.filter.limits.scaled(0.5)
+                            slowed = True
+                            log.warning("%d overruns in a row: speeds halved", self.max_overruns)
                         if consecutive_overruns >= 2 * self.max_overruns:
                             raise _Stop("overrun", f"{consecutive_overruns} consecutive overruns")
                     else:

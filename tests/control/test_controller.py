@@ -91,3 +91,30 @@ def test_grip_on_an_unknown_effector_fails_cleanly(rig, bad):
     backend, ctx, log = make(rig)
     result = Controller(ctx, log).run([Grip("grip", bad, "armhole")])
     assert not result.completed and "left_foot" in result.reason
+
+
+class Slow(ActionPrimitive):
+    """Takes longer than a control period every tick."""
+
+    kind = "slow"
+
+    def __init__(self, ticks: int) -> None:
+        super().__init__("slow")
+        self.ticks = ticks
+        self.n = 0
+
+    def step(self, ctx: ActionContext, state) -> StepResult:
+        import time
+
+        time.sleep(ctx.dt * 1.2)
+        self.n += 1
+        return StepResult(None, Status.DONE if self.n >= self.ticks else Status.RUNNING)
+
+
+def test_repeated_overruns_halve_the_speeds_then_stop_safely(rig):
+    backend, ctx, log = make(rig)
+    v0 = backend.filter.limits.v_max.copy()
+    result = Controller(ctx, log, realtime=True, max_overruns=3).run([Slow(ticks=50)])
+    assert not result.completed and result.failure == "overrun"
+    assert result.overruns == 6
+    np.testing.assert_allclose(backend.filter.limits.v_max, 0.5 * v0)
