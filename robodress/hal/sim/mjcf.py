@@ -17,7 +17,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from robodress.errors import SimulationError
 from robodress.hal.sim.mannequin import BodyCapsule
+from robodress.model import RigModel
 
 FLEX_NAME = "garment"
 GARMENT_ASSET = "garment.obj"
@@ -187,3 +189,52 @@ def scene_xml(spec: mujoco.MjSpec, flex: FlexSpec, grips: list[GripEqualities]) 
 def compile_scene(xml: str, obj: bytes) -> mujoco.MjModel:
     """Compile the generated MJCF with the garment OBJ as an in-memory asset."""
     return mujoco.MjModel.from_xml_string(xml, {GARMENT_ASSET: obj})
+
+
+def check_rig_prefix(model: mujoco.MjModel, rig: RigModel) -> None:
+    """Raise unless the model's first joints and actuators are the rig's, in q order."""
+    names = [model.joint(i).name for i in range(rig.nq)]
+    acts = [model.actuator(i).name for i in range(min(model.nu, rig.nq))]
+    if names != rig.joint_names or acts != rig.joint_names:
+        raise SimulationError(
+            "the scene's first joints and actuators must be the rig's, in order: "
+            f"joints {names}, actuators {acts}, rig {rig.joint_names}"
+        )
+
+
+def set_grip_anchors(
+    model: mujoco.MjModel, grips: dict[tuple[str, str], GripEqualities]
+) -> dict[tuple[str, str], np.ndarray]:
+    """Equality ids of each grip; the active grips get their start anchors (body2 frame)."""
+    ids = {}
+    for key, grip in grips.items():
+        eq = np.array(
+            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, n) for n in grip.names()]
+        )
+        if np.any(eq < 0):
+            raise SimulationError(f"grip {key} equalities missing from the compiled scene")
+        model.eq_data[eq, 0:3] = 0.0
+        if grip.active:
+            model.eq_data[eq, 3:6] = grip.anchors
+        ids[key] = eq
+    return ids
+
+
+def flex_indices(
+    model: mujoco.MjModel, n_vertices: int
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """Flex id, vertex body ids (n,), and qpos and dof addresses (n, 3) of the garment."""
+    fid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, FLEX_NAME)
+    adr, num = int(model.flex_vertadr[fid]), int(model.flex_vertnum[fid])
+    if num != n_vertices:
+        raise SimulationError(f"the flex has {num} vertices, the garment {n_vertices}")
+    vbody = model.flex_vertbodyid[adr : adr + num].astype(np.int64)
+    jnt = model.body_jntadr[vbody]
+    if np.any(model.body_jntnum[vbody] != 3) or np.any(jnt < 0):
+        raise SimulationError("every garment vertex must be a body with three slide joints")
+    axes = model.jnt_axis[jnt[:, None] + np.arange(3)]
+    if np.any(model.body_parentid[vbody] != 0) or not np.allclose(axes, np.eye(3)):
+        raise SimulationError("garment vertex bodies must hang from the world on x, y, z slides")
+    qadr = model.jnt_qposadr[jnt][:, None] + np.arange(3)
+    dofs = model.jnt_dofadr[jnt][:, None] + np.arange(3)
+    return int(fid), vbody, qadr.astype(np.int64), dofs.astype(np.int64)

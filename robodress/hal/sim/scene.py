@@ -181,9 +181,9 @@ def build_scene(
         model = mjcf.compile_scene(xml, obj)
     except ValueError as exc:
         raise SimulationError(f"the {params.scene} scene does not compile: {exc}") from None
-    _check_rig_prefix(model, rig)
-    grip_ids = _set_grip_anchors(model, grips)
-    flex_id, vbody, qadr, dofs = _flex_indices(model, garment.n_vertices)
+    mjcf.check_rig_prefix(model, rig)
+    grip_ids = mjcf.set_grip_anchors(model, grips)
+    flex_id, vbody, qadr, dofs = mjcf.flex_indices(model, garment.n_vertices)
     model.dof_damping[dofs.reshape(-1)] = params.vertex_damping  # light air damping
     key = settle_key(
         xml,
@@ -269,49 +269,3 @@ def _ensure_offscreen_size(spec: mujoco.MjSpec, params: SceneParams) -> None:
     vis = spec.visual.global_
     vis.offwidth = max(int(vis.offwidth), params.camera_width)
     vis.offheight = max(int(vis.offheight), params.camera_height)
-
-
-def _check_rig_prefix(model: mujoco.MjModel, rig: RigModel) -> None:
-    names = [model.joint(i).name for i in range(rig.nq)]
-    acts = [model.actuator(i).name for i in range(min(model.nu, rig.nq))]
-    if names != rig.joint_names or acts != rig.joint_names:
-        raise SimulationError(
-            "the scene's first joints and actuators must be the rig's, in order: "
-            f"joints {names}, actuators {acts}, rig {rig.joint_names}"
-        )
-
-
-def _set_grip_anchors(
-    model: mujoco.MjModel, grips: dict[tuple[str, str], mjcf.GripEqualities]
-) -> dict[tuple[str, str], np.ndarray]:
-    ids = {}
-    for key, grip in grips.items():
-        eq = np.array(
-            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, n) for n in grip.names()]
-        )
-        if np.any(eq < 0):
-            raise SimulationError(f"grip {key} equalities missing from the compiled scene")
-        model.eq_data[eq, 0:3] = 0.0
-        if grip.active:
-            model.eq_data[eq, 3:6] = grip.anchors
-        ids[key] = eq
-    return ids
-
-
-def _flex_indices(
-    model: mujoco.MjModel, n_vertices: int
-) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    fid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, mjcf.FLEX_NAME)
-    adr, num = int(model.flex_vertadr[fid]), int(model.flex_vertnum[fid])
-    if num != n_vertices:
-        raise SimulationError(f"the flex has {num} vertices, the garment {n_vertices}")
-    vbody = model.flex_vertbodyid[adr : adr + num].astype(np.int64)
-    jnt = model.body_jntadr[vbody]
-    if np.any(model.body_jntnum[vbody] != 3) or np.any(jnt < 0):
-        raise SimulationError("every garment vertex must be a body with three slide joints")
-    axes = model.jnt_axis[jnt[:, None] + np.arange(3)]
-    if np.any(model.body_parentid[vbody] != 0) or not np.allclose(axes, np.eye(3)):
-        raise SimulationError("garment vertex bodies must hang from the world on x, y, z slides")
-    qadr = model.jnt_qposadr[jnt][:, None] + np.arange(3)
-    dofs = model.jnt_dofadr[jnt][:, None] + np.arange(3)
-    return int(fid), vbody, qadr.astype(np.int64), dofs.astype(np.int64)
