@@ -3,10 +3,10 @@
 The reference rig's 13 servos run on the emulated bus in a separate process with
 5 % of replies dropped and 1 % corrupted (per reply). The controller loop sweeps
 every joint (with targets now and then far outside the limits and far from the
-last command, so the safety filter has work to do). An injector thread, while the
-rig is running, raises random hardware errors (overload, overheating, input
-voltage, electrical shock) on random servos and silences random servos for
-0.25 s.
+last command, so the safety filter has work to do). While the rig is running, random
+hardware errors (overload, overheating, input voltage, electrical shock) hit
+random servos and random servos fall silent for 0.25 s, at moments scheduled
+inside the emulator (about one event every 2.2 s of running).
 
 Each safe stop is counted; the loop then recovers the way a user would: an explicit
 ``reboot()`` after a hardware error, a reconnect after a communication stop, and
@@ -50,31 +50,44 @@ HW_KINDS = ("overload", "overheating", "input_voltage", "electrical_shock")
 
 
 class Injector(threading.Thread):
-    """Raises hardware errors and silences servos at random moments while the rig runs."""
+    """Schedules hardware errors and silences at random moments while the rig runs.
+
+    The faults are scheduled inside the emulator ahead of time, so no traffic between
+    this process and the emulator coincides with them; their times are read back from
+    the emulator at the end.
+    """
 
     def __init__(self, emu, ids, rng, mean_gap_s: float) -> None:  # noqa: ANN001
         super().__init__(daemon=True)
         self.emu, self.ids, self.rng, self.mean_gap = emu, ids, rng, mean_gap_s
         self.ready = threading.Event()
         self.done = threading.Event()
-        self.events: list[tuple[str, int, float]] = []
 
     def run(self) -> None:
         while not self.done.is_set():
             if not self.ready.wait(0.1):
                 continue
-            if self.done.wait(self.rng.exponential(self.mean_gap)) or not self.ready.is_set():
-                continue
+            at = time.monotonic() + 0.2 + self.rng.exponential(self.mean_gap)
             dxl_id = int(self.rng.choice(self.ids))
             if self.rng.random() < 0.75:
-                kind = str(self.rng.choice(HW_KINDS))
-                self.ready.clear()
-                self.events.append(("hw", dxl_id, self.emu.hardware_error(dxl_id, kind)))
+                self.emu.schedule(at, "hardware_error", dxl_id, str(self.rng.choice(HW_KINDS)))
             else:
-                self.ready.clear()
-                self.events.append(("silent", dxl_id, self.emu.silence(dxl_id)))
-                self.done.wait(0.25)
-                self.emu.silence(dxl_id, False)
+                self.emu.schedule(at, "silence", dxl_id, True)
+                self.emu.schedule(at + 0.25, "silence", dxl_id, False)
+            if self.done.wait(max(0.0, at - time.monotonic())):
+                return
+            self.ready.clear()
+            self.done.wait(0.3)
+
+    def events(self) -> list[tuple[str, int, float]]:
+        """(kind, id, time) of every fault that fired: kind ``hw`` or ``silent``."""
+        out = []
+        for name, args, t in self.emu.fired():
+            if name == "hardware_error":
+                out.append(("hw", int(args[0]), t))
+            elif name == "silence" and args[1]:
+                out.append(("silent", int(args[0]), t))
+        return out
 
 
 def target(rig, limits, t: float, rng) -> np.ndarray:  # noqa: ANN001
@@ -199,11 +212,12 @@ def main() -> None:  # noqa: C901 - one benchmark loop
         emu.sync()
         log = emu.goal_log()
         stats = emu.stats()
+        events = inj.events()
         emu.stop()
     wall = time.monotonic() - t_start
 
     bad, checked = check_goals(log, boundaries, be, config)
-    hw_inj = [(i, t) for kind, i, t in inj.events if kind == "hw"]
+    hw_inj = [(i, t) for kind, i, t in events if kind == "hw"]
     latencies, in_one = [], 0
     for dxl_id, t_inj in hw_inj:
         match = [s for s in stops if dxl_id in s["hw_ids"] and s["report_time"] >= t_inj]
@@ -218,7 +232,7 @@ def main() -> None:  # noqa: C901 - one benchmark loop
                 "servo %d: fault at %.4f, tick %.4f, stop %.4f (%s)", dxl_id, t_inj, s["tick"],
                 s["stop_time"], s["reason"])
     detect = []
-    for kind, dxl_id, t_sil in inj.events:
+    for kind, dxl_id, t_sil in events:
         if kind != "silent":
             continue
         ev = [e.time for e in be.events

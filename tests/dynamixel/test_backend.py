@@ -194,7 +194,7 @@ def test_a_late_reply_is_not_taken_for_fresh_data(make, rig, tmp_path):
     with be:
         q = be.read_state().q
         be.wait_for_tick()
-        emu.hold_next_reply()
+        emu.hold_next_reply(2)  # the state read's reply and that of the ping probing servo 1
         be.wait_for_tick()  # no reply: this read fails
         assert be.send_positions(q).held
         be.wait_for_tick()  # the late reply arrives first now: its Realtime Tick is 20 ms old

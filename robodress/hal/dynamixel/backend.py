@@ -292,7 +292,9 @@ class DynamixelBackend(Backend):
         read_at: dict[int, float] = {}
         for attempt in range(self.config.safety.read_retries + 1):
             t0 = self._clock()
-            self.bus.group_read(reader)
+            result = self.bus.group_read(reader)
+            log.debug("attempt %d at %.4f: result %d, %d of %d in %.1f ms", attempt, t0, result,
+                      len(reader.received), len(reader.ids), 1e3 * (self._clock() - t0))
             for i, data in reader.received.items():
                 v = self.layout.decode(data)
                 if not self._is_stale(i, v["tick"], t0):
@@ -306,14 +308,18 @@ class DynamixelBackend(Backend):
             if probe and cut and pending[0] not in probed:
                 probed.add(pending[0])
                 unresponsive += self._probe(pending[0])
-            took = self._clock() - t0
-            if self._clock() + took > deadline:
-                break
             reader = self._subset_reader(tuple(pending))
+            if self._clock() + 1e-3 * reader.timeout_ms > deadline:
+                break
+        if probe and pending and not probed:  # every reply lost: is the first servo there?
+            unresponsive += self._probe(pending[0])
         for i, v in values.items():
             self._unresponsive.discard(i)
             self._sampled[i] = (read_at[i], v["tick"])
         ok = len(values) == len(self.ids)
+        if not ok:
+            log.debug("state read at %.4f failed: no valid data from %s", started,
+                      [i for i in self.ids if i not in values])
         self._store(values, started, ok)
         t = self._clock()
         return ReadOutcome(
@@ -432,7 +438,7 @@ class DynamixelBackend(Backend):
         else:
             tick = now
         self._next_tick = tick + self._dt
-        self._cycle(tick + 0.8 * self._dt)
+        self._cycle(tick + 0.9 * self._dt)
         return tick
 
     def send_positions(self, q_target: np.ndarray) -> CommandReport:

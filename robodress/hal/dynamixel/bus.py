@@ -225,8 +225,17 @@ class GroupStateRead(GroupSyncRead):
         result = self.fastSyncReadTxPacket() if self.fast else self.txPacket()
         if result != COMM_SUCCESS:
             return result
-        self.port.packet_timeout += self.per_servo_delay_ms * len(self.ids)
+        self.port.packet_timeout = self.timeout_ms
         return self.fastSyncReadRxPacket() if self.fast else self.rxPacket()
+
+    @property
+    def timeout_ms(self) -> float:
+        """How long the replies may take [ms]: their bytes, the return delays, latency, slack."""
+        n, size = len(self.ids), self.data_length
+        reply_bytes = 8 + (size + 4) * n if self.fast else (11 + size) * n
+        port = self.port
+        return (reply_bytes * port.tx_time_per_byte + n * self.per_servo_delay_ms
+                + 2.0 * port.latency_ms + port.slack_ms)
 
     def rxPacket(self) -> int:  # noqa: N802
         self.last_result = False

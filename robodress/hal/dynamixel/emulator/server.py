@@ -133,6 +133,16 @@ class _Control:
         self._s.vanish_requested = True
         self._s.wake()
 
+    def schedule(self, at: float, name: str, *args: object) -> None:
+        if name not in ("hardware_error", "silence", "set_faults", "force"):
+            raise HardwareError(f"cannot schedule {name!r}")
+        self._s.scheduled.append((at, name, args))
+        self._s.scheduled.sort(key=lambda e: e[0])
+        self._s.wake()
+
+    def fired(self) -> list[tuple[str, tuple, float]]:
+        return list(self._s.fired)
+
 
 class _Server:
     def __init__(self, specs: list[ServoSpec], options: EmulatorOptions) -> None:
@@ -153,6 +163,8 @@ class _Server:
         self._wake_r, self._wake_w = os.pipe()
         self._running = True
         self.vanish_requested = False
+        self.scheduled: list[tuple[float, str, tuple]] = []
+        self.fired: list[tuple[str, tuple, float]] = []
 
     def wake(self) -> None:
         try:
@@ -194,7 +206,11 @@ class _Server:
                 fds = [self._wake_r] + ([self.master] if self.master >= 0 else [])
                 if conn is not None:
                     fds.append(conn.fileno())
-                ready, _, _ = select.select(fds, [], [], 0.5)
+                timeout = 0.5
+                if self.scheduled:
+                    timeout = min(timeout, max(0.0, self.scheduled[0][0] - time.monotonic()))
+                ready, _, _ = select.select(fds, [], [], timeout)
+                self._run_due()
                 if self._wake_r in ready:
                     os.read(self._wake_r, 64)
                 if self.vanish_requested:
@@ -210,6 +226,13 @@ class _Server:
             self.close_pty()
             os.close(self._wake_r)
             os.close(self._wake_w)
+
+    def _run_due(self) -> None:
+        while self.scheduled and self.scheduled[0][0] <= time.monotonic():
+            _, name, args = self.scheduled.pop(0)
+            with self.lock:
+                getattr(self.control, name)(*args)
+            self.fired.append((name, args, time.monotonic()))
 
     def _on_bytes(self) -> None:
         with self.io_lock:
@@ -402,6 +425,18 @@ class Emulator:
     def sync(self) -> None:
         """Wait until the emulator has handled everything the host sent (e.g. a Sync Write)."""
         self.call("sync")
+
+    def schedule(self, at: float, name: str, *args: object) -> None:
+        """Run ``name(*args)`` inside the emulator at time ``at`` [s, monotonic].
+
+        ``name`` is hardware_error, silence, set_faults or force; nothing passes between
+        host and emulator at that moment, so the fault lands at a clean random time.
+        """
+        self.call("schedule", at, name, *args)
+
+    def fired(self) -> list[tuple[str, tuple, float]]:
+        """The scheduled commands run so far: (name, args, time [s])."""
+        return self.call("fired")  # type: ignore[return-value]
 
     def vanish(self) -> None:
         """Close the pty: the port disappears under the host."""
