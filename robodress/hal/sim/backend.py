@@ -86,7 +86,7 @@ class SimBackend(Backend):
         self._eq_data0 = self.model.eq_data.copy()
         self.gripped: dict[str, str] = {}
         self.step_wall = 0.0
-        self._monitor: HealthMonitor | None = None
+        self._monitor = HealthMonitor(self.model, self.data, scene.vertex_qadr)
         self._wall0 = self._sim0 = 0.0
         self._late_logged = False
         self._two_layer: TwoLayerMesh | None = None

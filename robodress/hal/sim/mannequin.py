@@ -76,7 +76,7 @@ class Mannequin:
             k: tuple(v) if isinstance(v, list | tuple | np.ndarray) else v
             for k, v in values.items()
         }
-        return cls(**vals)
+        return cls(**vals)  # type: ignore[arg-type]
 
     @property
     def direction(self) -> np.ndarray:

@@ -142,6 +142,8 @@ def scene_xml(spec: mujoco.MjSpec, flex: FlexSpec, grips: list[GripEqualities]) 
     """The complete MJCF text: the spec plus the garment flexcomp and the grip equalities."""
     root = ET.fromstring(spec.to_xml())
     world = root.find("worldbody")
+    if world is None:
+        raise SimulationError("the rig's MJCF has no worldbody")
     fc = ET.SubElement(
         world,
         "flexcomp",

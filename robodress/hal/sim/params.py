@@ -69,7 +69,6 @@ class SceneParams:
     edge_solref: float = 0.01
     flex_radius: float = 0.004
     grip_arc_deg: float = 120.0
-    arc_in_pad_plane: bool | None = None
     tilt_deg: float | None = None
     arc_in_pad_plane: bool | None = None
     self_collision: bool = False

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -19,15 +20,16 @@ from robodress.hal.sim.gl import OffscreenRenderer
 
 log = logging.getLogger(__name__)
 
-#: The default view: from the front right, on the rig's workspace.
-DEFAULT_VIEW = {"lookat": (0.3, -0.05, 1.0), "distance": 1.5, "azimuth": 200.0, "elevation": -18}
+#: The default view: from the front right, on the rig's workspace ([m], [deg]).
+VIEW_LOOKAT = (0.3, -0.05, 1.0)
+VIEW_DISTANCE, VIEW_AZIMUTH, VIEW_ELEVATION = 1.5, 200.0, -18.0
 
 
 def workspace_camera(
-    lookat: tuple[float, float, float] = DEFAULT_VIEW["lookat"],
-    distance: float = DEFAULT_VIEW["distance"],
-    azimuth: float = DEFAULT_VIEW["azimuth"],
-    elevation: float = DEFAULT_VIEW["elevation"],
+    lookat: tuple[float, float, float] = VIEW_LOOKAT,
+    distance: float = VIEW_DISTANCE,
+    azimuth: float = VIEW_AZIMUTH,
+    elevation: float = VIEW_ELEVATION,
 ) -> mujoco.MjvCamera:
     """A free camera looking at ``lookat`` [m] from ``distance`` [m], angles [deg]."""
     cam = mujoco.MjvCamera()
@@ -66,20 +68,21 @@ class VideoRecorder:
         self.frames = 0
         self.enabled = True
         self._renderer: OffscreenRenderer | None = None
-        self._writer = None
+        self._writer: Any = None
         self._next = 0.0
 
     def on_tick(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Render a frame if one is due at the current sim time."""
         if not self.enabled or data.time + 1e-9 < self._next:
             return
-        if self._renderer is None and not self._open(model):
+        renderer = self._renderer if self._renderer is not None else self._open(model)
+        if renderer is None:
             return
-        self._writer.append_data(self._renderer.rgb(data, self.camera))
+        self._writer.append_data(renderer.rgb(data, self.camera))
         self.frames += 1
         self._next = self.frames / self.fps
 
-    def _open(self, model: mujoco.MjModel) -> bool:
+    def _open(self, model: mujoco.MjModel) -> OffscreenRenderer | None:
         try:
             self._renderer = OffscreenRenderer(model, self.width, self.height)
         except DependencyError as exc:
@@ -87,14 +90,14 @@ class VideoRecorder:
                 raise
             log.warning("no video: %s; the run goes on without it", exc)
             self.enabled = False
-            return False
+            return None
         import imageio.v2 as imageio
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = imageio.get_writer(
             str(self.path), fps=self.fps, codec="libx264", quality=7, macro_block_size=16
         )
-        return True
+        return self._renderer
 
     def close(self) -> None:
         """Finish the file and free the renderer (idempotent)."""

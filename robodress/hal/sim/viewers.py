@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import threading
 import time
+from typing import Any
 
 import mujoco
 
@@ -32,7 +34,7 @@ class PassiveViewer:
     """MuJoCo's interactive viewer window, synced once per tick."""
 
     def __init__(self) -> None:
-        self._viewer = None
+        self._viewer: Any = None
         self.enabled = True
 
     def on_tick(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -76,6 +78,14 @@ def _loopback_only() -> None:
         web_server.bind_public_socket = bind_loopback
 
 
+def _listening(port: int) -> bool:
+    try:
+        socket.create_connection((LOOPBACK, port), timeout=0.2).close()
+    except OSError:
+        return False
+    return True
+
+
 class StudioViewer:
     """MuJoCo Studio's web viewer on ``localhost:port`` showing the live simulation.
 
@@ -85,7 +95,7 @@ class StudioViewer:
 
     def __init__(self, port: int = 0) -> None:
         self.port = int(port)
-        self._handle = None
+        self._handle: Any = None
         self.enabled = True
         self.url: str | None = None
 
@@ -117,6 +127,8 @@ class StudioViewer:
         if len(_bound) > seen:
             self.port = _bound[seen]
             self.url = f"http://localhost:{self.port}/"
+            while time.monotonic() < deadline and not _listening(self.port):
+                time.sleep(0.02)
         log.info("MuJoCo Studio web viewer (loopback only): %s", self.url or "see the banner")
         return True
 
