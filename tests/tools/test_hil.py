@@ -1,0 +1,209 @@
+"""Hardware-in-the-loop sessions on the emulated bus: a run to the end, faults, stops, shadow."""
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from robodress.control import hil
+from robodress.control.tasks import load_task
+from robodress.errors import ConfigError, HardwareError, SafetyError
+from robodress.hal.dynamixel.bus import DynamixelBus
+from robodress.hal.dynamixel.config import load_hw_config
+from robodress.hal.dynamixel.emulator import Emulator
+from robodress.hal.dynamixel.emulator.rig import specs_for_config
+from robodress.model import MujocoKinematics
+from robodress.planning import ObstacleSpheres
+
+from .conftest import config_copy
+
+SHORT_TASK = """
+name: short
+scene: sleeve
+start_pose: start
+poses:
+  start:
+    {l_shoulder_pitch: 0.5, l_shoulder_roll: 0.2, l_shoulder_yaw: 0.0, l_elbow: 1.2,
+     l_wrist_pitch: 0.0, l_wrist_roll: 0.0, l_clamp: 0.3,
+     r_shoulder_pitch: 0.5, r_shoulder_roll: 0.2, r_shoulder_yaw: 0.0, r_elbow: 1.2,
+     r_wrist_pitch: 0.0, r_wrist_roll: 0.0}
+  reach: {r_shoulder_pitch: 0.8, r_elbow: 1.0, r_wrist_pitch: 0.3}
+actions:
+  - {type: track, poses: [reach]}
+  - {type: grip, effector: l_clamp, feature: armhole}
+  - {type: idle, seconds: 0.3}
+  - {type: release, effector: l_clamp}
+  - {type: track, poses: [start]}
+"""
+BUS = {"latency_ms": 0.5, "slack_ms": 5.0}
+
+
+@pytest.fixture
+def session(tmp_path, rig, ref_config):
+    """(emulator in its own process, hw_config pointed at it, the short task, the runs root)."""
+    with Emulator(specs_for_config(ref_config, rig.home), mode="process") as emu:
+        task = tmp_path / "short.yaml"
+        task.write_text(SHORT_TASK)
+        yield emu, config_copy(tmp_path, emu.port), task, tmp_path / "runs"
+
+
+def summary_of(runs):
+    (path,) = sorted(runs.glob("*/summary.json"))
+    return json.loads(path.read_text()), path.parent
+
+
+def test_a_short_session_runs_to_the_end(session, rig, capsys):
+    emu, hw, task, runs = session
+    code = hil.run_session(hw, task, None, True, None, None, None, runs_root=runs, **BUS)
+    assert code == 0
+    s, run_dir = summary_of(runs)
+    assert s["completed"] and s["failure"] is None and s["stop_report"] is None
+    assert s["speed_scale"] == 0.5 and s["first_session"]  # a rig's first session: half speed
+    assert [a["status"] for a in s["actions"]] == ["done"] * 6
+    assert s["shadow"]["refusals"] == 0 and s["shadow"]["checks"] >= s["ticks"]
+    ticks = (run_dir / "ticks.jsonl").read_text().splitlines()
+    assert json.loads(ticks[0])["header"]["kind"] == "hil" and len(ticks) == s["ticks"] + 1
+    bus = [json.loads(x) for x in (run_dir / "bus.jsonl").read_text().splitlines()]
+    assert len(bus) == s["ticks"] and all(b["hardware_error"] == [] for b in bus)
+    config = load_hw_config(hw, rig)
+    q_end = config.tick_map().to_rad(np.array([emu.get(i, "Present Position")
+                                               for i in config.ids]))
+    start = load_task(task).poses["start"]
+    for name, value in start.items():
+        if name != "l_clamp":
+            assert abs(q_end[rig.joint_index(name)] - value) < 0.03, name
+    text = capsys.readouterr().out
+    assert "speed scale 0.5 (first session on this calibration)" in text
+    assert "1 track reach" in text and "session done" in text
+    # A second session on the same calibration runs at full speed; max_seconds is a normal end.
+    assert hil.run_session(hw, task, None, True, 0.4, None, None, runs_root=runs, **BUS) == 0
+    second = max(runs.glob("*/summary.json"), key=lambda p: p.stat().st_mtime)
+    s2 = json.loads(second.read_text())
+    assert s2["speed_scale"] == 1.0 and s2["reason"] == "reached max_seconds=0.4"
+
+
+def test_an_injected_hardware_error_stops_safely_and_names_the_servo(session):
+    emu, hw, task, runs = session
+
+    def inject():
+        time.sleep(1.2)
+        emu.hardware_error(14, "overload")
+
+    th = threading.Thread(target=inject)
+    th.start()
+    code = hil.run_session(hw, task, 1.0, True, None, None, None, runs_root=runs, **BUS)
+    th.join()
+    assert code == 1
+    s, run_dir = summary_of(runs)
+    assert not s["completed"] and s["failure"] == "hardware fault"
+    assert "servo 14 (r_elbow, XM430-W350): overload error" in s["reason"]
+    assert "servo 14 (r_elbow, XM430-W350): overload error" in s["stop_report"]
+    assert any(e["kind"] == "stop" and e["ids"] == [14] for e in s["events"])
+    log_text = (run_dir / "session.log").read_text()
+    assert "servo 14 (r_elbow, XM430-W350): overload error" in log_text
+    before = emu.goal_log()
+    time.sleep(0.2)
+    assert all(not v for v in emu.goal_log().values())  # nothing written after the stop
+    assert any(before.values())
+
+
+def test_the_stop_key_ends_in_a_safe_stop(session):
+    emu, hw, task, runs = session
+    stop = threading.Event()
+    threading.Timer(0.8, stop.set).start()
+    code = hil.run_session(hw, task, 1.0, True, None, None, None, runs_root=runs,
+                           stop_event=stop, **BUS)
+    assert code == hil.EXIT_OPERATOR
+    s, _ = summary_of(runs)
+    assert s["failure"] == "safety stop" and s["reason"] == "stopped by the operator"
+    assert all(emu.get(i, "Torque Enable") == 1 for i in (1, 14))  # held, not dropped
+
+
+def test_refusals_before_anything_moves(session, tmp_path):
+    emu, hw, task, runs = session
+    with pytest.raises(ConfigError, match="align needs a cloth observation"):
+        hil.run_session(hw, "sleeve", 1.0, True, None, None, None, runs_root=runs, **BUS)
+    camera = tmp_path / "camera.yaml"
+    camera.write_text(SHORT_TASK + "cloth_source: camera\n")
+    with pytest.raises(ConfigError, match="needs the perception layer"):
+        hil.run_session(hw, camera, 1.0, True, None, None, None, runs_root=runs, **BUS)
+    assert hil.run_session(hw, task, 1.0, False, None, None, None, runs_root=runs,
+                           confirm=lambda _q: False, **BUS) == hil.EXIT_OPERATOR
+    emu.silence(16)
+    with pytest.raises(HardwareError, match=r"servo 16 \(r_wrist_roll\) does not answer"):
+        hil.run_session(hw, task, 1.0, True, None, None, None, runs_root=runs, **BUS)
+    assert all(not v for v in emu.goal_log().values()) and not runs.exists()
+    assert emu.get(1, "Torque Enable") == 0
+
+
+def colliding_and_clear(rig, kin):
+    """A pose whose spheres overlap by > 1 cm and a clear pose near it (same segment)."""
+    rng = np.random.default_rng(1)
+    while True:
+        bad = rig.random_configuration(rng)
+        if kin.min_sphere_clearance(bad) < -0.01:
+            break
+    good = rig.home
+    lo, hi = 0.0, 1.0  # bisect for the pose 5 mm clear
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if kin.min_sphere_clearance(good + mid * (bad - good)) > 0.005:
+            lo = mid
+        else:
+            hi = mid
+    return bad, good + lo * (bad - good)
+
+
+def test_the_shadow_refuses_a_colliding_pose_and_holds_the_last_one(rig, ref_config, tmp_path):
+    kin = MujocoKinematics(rig)
+    bad, near = colliding_and_clear(rig, kin)
+    shadow = hil.ShadowCheck(rig, kin, ObstacleSpheres.empty())
+    shadow.check(near)
+    with pytest.raises(SafetyError, match="shadow: the commanded pose puts"):
+        shadow.check(bad)
+    with Emulator(specs_for_config(ref_config, near), mode="thread") as emu:
+        hw = config_copy(tmp_path, emu.port)
+        config = load_hw_config(hw, rig)
+        bus = DynamixelBus(emu.port, config.file.baud, **BUS)
+        be = hil.HilBackend(rig, config, hil.ShadowCheck(rig, kin, ObstacleSpheres.empty()),
+                            bus=bus)
+        with be, pytest.raises(SafetyError, match="mm into each other"):
+            for _ in range(400):
+                be.send_positions(bad)
+                be.wait_for_tick()
+        sent = be.filter.q_cmd
+        assert kin.min_sphere_clearance(sent) >= -hil.SHADOW_TOLERANCE
+        ticks = config.tick_map().to_ticks(sent)
+        assert [emu.get(i, "Goal Position") for i in config.ids] == ticks.tolist()
+
+
+def test_the_body_is_an_obstacle_too(rig):
+    kin = MujocoKinematics(rig)
+    c = kin.sphere_centers(rig.home)[5]
+    shadow = hil.ShadowCheck(rig, kin, ObstacleSpheres(c[None], np.array([0.03])))
+    gap, parts = shadow.clearance(rig.home)
+    assert gap < -0.03 and parts.endswith("and the body")
+
+
+def test_the_keep_alive_feeds_the_watchdog_while_the_controller_computes(session, rig):
+    emu, hw, _, _ = session
+    config = load_hw_config(hw, rig)
+    for keepalive in (True, False):
+        bus = DynamixelBus(emu.port, config.file.baud, **BUS)
+        be = hil.HilBackend(rig, config, hil.ShadowCheck(rig, MujocoKinematics(rig),
+                                                         ObstacleSpheres.empty()),
+                            bus=bus, keepalive=keepalive)
+        with be:
+            be.wait_for_tick()
+            time.sleep(0.35)  # a long plan: 3.5 watchdog periods without a tick
+            tripped = emu.get(14, "Bus Watchdog") == -1
+        assert tripped is not keepalive
+        assert (be.keepalive_cycles > 5) is keepalive
+
+
+def test_plan_times():
+    v, a = np.array([1.0, 2.0]), np.array([4.0, 4.0])
+    assert hil.min_time(np.array([1.0, 0.0]), v, a) == pytest.approx(1.25)
+    assert hil.min_time(np.array([0.0, 0.25]), v, a) == pytest.approx(0.5)
