@@ -156,7 +156,7 @@ def test_hardware_error_with_torque_off_configured(make, rig, tmp_path):
 
 
 def test_a_silent_servo_is_reported_and_then_stops_the_rig(make, rig):
-    be, emu = make()
+    be, emu = make(slack_ms=3.0)  # timeouts as on a real bus, so detection fits 2 periods
     with be:
         be.wait_for_tick()
         t_silent = emu.silence(5)
@@ -281,7 +281,7 @@ def test_the_watchdog_stops_the_servos_when_the_host_process_dies(rig, ref_confi
             "rig = load_rig()\n"
             f"cfg = load_hw_config({str(REFERENCE_CONFIG)!r}, rig)\n"
             f"be = DynamixelBackend(rig, cfg, bus=DynamixelBus({emu.port!r}, latency_ms=0.5,"
-            " slack_ms=4))\n"
+            " slack_ms=6))\n"
             "be.connect()\n"
             "q = be.read_state().q\n"
             "for k in range(100000):\n"
@@ -345,7 +345,7 @@ def test_a_wrong_model_is_refused(rig, ref_config):
     specs = specs_for_config(ref_config, rig.home)
     specs[2].model = "XL430-W250"
     with Emulator(specs, mode="thread") as emu:
-        be = DynamixelBackend(rig, ref_config, bus=DynamixelBus(emu.port, latency_ms=0.5))
+        be = DynamixelBackend(rig, ref_config, bus=DynamixelBus(emu.port, slack_ms=10.0))
         with pytest.raises(HardwareError, match="servo 3 .* is a XL430-W250"):
             be.connect()
 

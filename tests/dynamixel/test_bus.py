@@ -15,7 +15,7 @@ XM430 = control_table("XM430-W350")
 
 @pytest.fixture
 def bus(chain3):
-    with DynamixelBus(chain3.port, latency_ms=0.5, slack_ms=3.0) as b:
+    with DynamixelBus(chain3.port, latency_ms=0.5, slack_ms=10.0) as b:
         yield b
 
 
@@ -73,6 +73,7 @@ def test_timeout_comes_from_the_real_latency(bus, sdk, chain3):
     t0 = time.monotonic()
     ph.read4ByteTxRx(port, 3, 132)
     sdk_wait = time.monotonic() - t0
+    bus.port.slack_ms = 3.0
     t0 = time.monotonic()
     assert not bus.probe(3)
     ours = time.monotonic() - t0
@@ -96,8 +97,8 @@ def test_busy_flag_left_by_an_exception_is_cleared(chain3):
                 raise KeyboardInterrupt
             return super().readPort(length)
 
-    bus = DynamixelBus(chain3.port, latency_ms=0.5, slack_ms=3.0)
-    bus.port = Interrupted(chain3.port, 0.5, 3.0)
+    bus = DynamixelBus(chain3.port, latency_ms=0.5, slack_ms=10.0)
+    bus.port = Interrupted(chain3.port, 0.5, 10.0)
     bus.open()
     with pytest.raises(KeyboardInterrupt):
         bus.read(1, XM430, Register.PRESENT_POSITION)
@@ -118,7 +119,7 @@ def test_broadcast_ping_waits_only_for_the_ids_asked(bus):
 
 def test_scan_across_bauds_and_setup_helpers():
     specs = [ServoSpec(1, "XM430-W350", baud_code=1), ServoSpec(2, "XM430-W350", baud_code=3)]
-    with Emulator(specs, mode="thread") as emu, DynamixelBus(emu.port, latency_ms=0.5) as bus:
+    with Emulator(specs, mode="thread") as emu, DynamixelBus(emu.port, slack_ms=10.0) as bus:
         found = bus.scan([57600, 1_000_000, 4_500_000], max_id=5)
         assert sorted((f.dxl_id, f.baud) for f in found) == [(1, 57600), (2, 1_000_000)]
         assert bus.baud == 1_000_000

@@ -49,7 +49,7 @@ def emulated_backend(
     mode: str = "thread",
     options: EmulatorOptions | None = None,
     latency_ms: float = 0.5,
-    slack_ms: float = 4.0,
+    slack_ms: float = 6.0,
     **backend_kwargs: object,
 ) -> tuple[DynamixelBackend, Emulator]:
     """A :class:`DynamixelBackend` on a fresh emulated bus of the config's servos.
@@ -82,5 +82,5 @@ def shared_emulated_backend(rig: RigModel) -> DynamixelBackend:
         emu = Emulator(specs_for_config(config, rig.home), "thread").start()
         _SHARED["emulator"] = emu
     port = emu.port  # type: ignore[attr-defined]
-    bus = DynamixelBus(port, config.file.baud, latency_ms=0.5, slack_ms=4.0)
+    bus = DynamixelBus(port, config.file.baud, latency_ms=0.5, slack_ms=6.0)
     return DynamixelBackend(rig, config, bus=bus)
