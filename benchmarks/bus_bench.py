@@ -13,10 +13,13 @@ process (a pty). One control cycle is:
 
 Blocks of cycles alternate between the two; reported are medians per cycle of wall
 time and of this process's CPU time (the SDK busy-polls the port, so its CPU time
-is about its wall time; ours waits in ``select``). The emulator answers as fast as
-it can, so the wire-time limit of the same packet set (instruction and status
-packets at 10 bits per byte, plus the 2 us Return Delay per servo) is printed
-beside it for 1-4 Mbps.
+is about its wall time when it has a core to itself; ours waits in ``select``).
+
+Two buses: first the emulator paces its replies like a 1 Mbps half-duplex wire
+(the reference rig's baud; the main figures), then it answers at once, which
+leaves only the software on both sides (``instant_*``). The wire-time limit of the
+packet set (instruction and status packets at 10 bits per byte, plus the 2 us
+Return Delay per servo) is printed for 1-4 Mbps.
 
 Usage: python benchmarks/bus_bench.py [--quick] [--json] [--cycles N]
 """
@@ -103,24 +106,14 @@ class BareLoop:
         self.port.closePort()
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer cycles (< 60 s)")
-    ap.add_argument("--json", action="store_true", help="print one JSON object last")
-    ap.add_argument("--cycles", type=int, default=None, help="cycles per method")
-    args = ap.parse_args()
-    logging.basicConfig(level=logging.WARNING)
-    n_total = args.cycles or (2000 if args.quick else 10000)
-    blocks = 10
-    per_block = max(1, n_total // blocks)
-
-    rig = load_rig()
-    be, emu = emulated_backend(rig, mode="process", options=EmulatorOptions(log_goals=False),
-                               slack_ms=4.0, sleep=lambda s: None)
+def measure(rig, realtime: bool, per_block: int, blocks: int) -> dict:  # noqa: ANN001
+    """Alternate blocks of our cycle and the bare loop on one emulated bus."""
+    be, emu = emulated_backend(rig, mode="process", options=EmulatorOptions(
+        log_goals=False, realtime=realtime), slack_ms=4.0, sleep=lambda s: None)
+    ours_w, ours_c, bare_w, bare_c = [], [], [], []
+    bare_fail = 0
+    bare = None
     try:
-        ours_w, ours_c, bare_w, bare_c = [], [], [], []
-        bare_fail = 0
-        bare = None
         for _ in range(blocks):
             with be:
                 w, c = run_ours(be, per_block)
@@ -137,19 +130,45 @@ def main() -> None:
         bare.close()
     finally:
         emu.stop()
-    ours_w, ours_c = np.concatenate(ours_w), np.concatenate(ours_c)
-    bare_w, bare_c = np.concatenate(bare_w), np.concatenate(bare_c)
-    cycle_us = float(np.median(ours_w) * 1e6)
-    bare_us = float(np.median(bare_w) * 1e6)
+    return {
+        "ours_w": np.concatenate(ours_w), "ours_c": np.concatenate(ours_c),
+        "bare_w": np.concatenate(bare_w), "bare_c": np.concatenate(bare_c),
+        "bare_fail": bare_fail, "layout": layout, "ids": ids,
+    }
+
+
+def report(name: str, r: dict) -> tuple[float, float]:
+    ours, bare = float(np.median(r["ours_w"]) * 1e6), float(np.median(r["bare_w"]) * 1e6)
+    print(f"{name}: {len(r['ours_w'])} cycles each")
+    print(f"  {'':20s}{'wall median':>12s}{'wall p95':>10s}{'cpu median':>12s}")
+    print(f"  {'ours (read+write)':20s}{ours:10.0f}us{np.percentile(r['ours_w'], 95) * 1e6:8.0f}us"
+          f"{np.median(r['ours_c']) * 1e6:10.0f}us")
+    print(f"  {'bare dynamixel-sdk':20s}{bare:10.0f}us{np.percentile(r['bare_w'], 95) * 1e6:8.0f}us"
+          f"{np.median(r['bare_c']) * 1e6:10.0f}us   (failed reads: {r['bare_fail']})")
+    print(f"  wall-time ratio ours / bare: {ours / bare:.2f}")
+    return ours, bare
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer cycles (< 60 s)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object last")
+    ap.add_argument("--cycles", type=int, default=None, help="cycles per method and bus")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    n_total = args.cycles or (1500 if args.quick else 6000)
+    blocks = 10
+    per_block = max(1, n_total // blocks)
+
+    rig = load_rig()
+    wired = measure(rig, True, per_block, blocks)
+    instant = measure(rig, False, per_block, blocks)
+    layout, ids = wired["layout"], wired["ids"]
     wire = {b: wire_time_s(len(ids), layout.size, b) * 1e6 for b in BAUDS}
-    print(f"reference rig, {len(ids)} servos, {layout.size}-byte state block "
-          f"({layout.mode}), {len(ours_w)} cycles each, emulator in its own process")
-    print(f"{'':22s}{'wall median':>12s}{'wall p95':>10s}{'cpu median':>12s}")
-    print(f"{'ours (read+write)':22s}{cycle_us:10.0f}us{np.percentile(ours_w, 95) * 1e6:8.0f}us"
-          f"{np.median(ours_c) * 1e6:10.0f}us")
-    print(f"{'bare dynamixel-sdk':22s}{bare_us:10.0f}us{np.percentile(bare_w, 95) * 1e6:8.0f}us"
-          f"{np.median(bare_c) * 1e6:10.0f}us   (failed reads: {bare_fail})")
-    print(f"wall-time ratio ours / bare: {cycle_us / bare_us:.2f}")
+    print(f"reference rig, {len(ids)} servos, {layout.size}-byte state block ({layout.mode}), "
+          "Fast Sync Read + Sync Write per cycle, emulator in its own process")
+    cycle_us, bare_us = report("bus paced like a 1 Mbps wire", wired)
+    inst_us, inst_bare_us = report("emulator answering at once (software overhead only)", instant)
     print("wire-time limit of the same packets: "
           + ", ".join(f"{b // 1_000_000} Mbps {wire[b]:.0f} us" for b in BAUDS))
     if args.json:
@@ -157,13 +176,17 @@ def main() -> None:
             "cycle_us": round(cycle_us, 1),
             "bare_sdk_cycle_us": round(bare_us, 1),
             "ratio": round(cycle_us / bare_us, 3),
-            "cpu_us": round(float(np.median(ours_c) * 1e6), 1),
-            "bare_sdk_cpu_us": round(float(np.median(bare_c) * 1e6), 1),
+            "cpu_us": round(float(np.median(wired["ours_c"]) * 1e6), 1),
+            "bare_sdk_cpu_us": round(float(np.median(wired["bare_c"]) * 1e6), 1),
+            "instant_cycle_us": round(inst_us, 1),
+            "instant_bare_sdk_cycle_us": round(inst_bare_us, 1),
+            "instant_ratio": round(inst_us / inst_bare_us, 3),
+            "instant_cpu_us": round(float(np.median(instant["ours_c"]) * 1e6), 1),
             "wire_us_1mbps": round(wire[1_000_000], 1),
             "wire_us_2mbps": round(wire[2_000_000], 1),
             "wire_us_3mbps": round(wire[3_000_000], 1),
             "wire_us_4mbps": round(wire[4_000_000], 1),
-            "cycles": int(len(ours_w)),
+            "cycles": int(len(wired["ours_w"])),
         }))
 
 

@@ -9,12 +9,13 @@ after a failed or stale read and stops the rig on faults. A stop latches until
 :meth:`DynamixelBackend.reboot` or a new connection. The backend never falls back
 to anything else: a failure is raised.
 
-The connect sequence (nothing is written before every servo has answered with
-the configured model and no hardware error): EEPROM (Operating Mode, Return
-Delay Time, Drive Mode, Homing Offset, position limits in position mode) only
-where it differs and only with torque off; Status Return Level, Bus Watchdog
-cleared, Profile Velocity / Acceleration from the rig's limits, indirect
-addresses of the state block; goal = present; torque on; Bus Watchdog armed.
+The connect sequence (:mod:`~robodress.hal.dynamixel.connect_sequence`; nothing
+is written before every servo has answered with the configured model and no
+hardware error): EEPROM (Operating Mode, Return Delay Time, Drive Mode, Homing
+Offset, position limits in position mode) only where it differs and only with
+torque off; Status Return Level, Bus Watchdog cleared, Profile Velocity /
+Acceleration from the rig's limits, indirect addresses of the state block; the
+first state read; goal = present; torque on; Bus Watchdog armed.
 """
 
 from __future__ import annotations
@@ -28,31 +29,26 @@ import numpy as np
 
 from robodress.errors import HardwareError, SafetyError
 from robodress.hal.base import Backend, CommandReport, JointState
-from robodress.hal.dynamixel.bus import DynamixelBus, GroupStateRead
+from robodress.hal.dynamixel.bus import DynamixelBus
 from robodress.hal.dynamixel.config import HardwareConfig
-from robodress.hal.dynamixel.registers import (
-    FAST_SYNC_READ_MIN_FIRMWARE,
-    OPERATING_MODES,
-    PROFILE_ACCELERATION_UNIT,
-    WATCHDOG_UNIT_S,
-    Register,
-    decode_hardware_error,
+from robodress.hal.dynamixel.connect_sequence import (
+    check_servos,
+    check_start_pose,
+    configure_servo,
+    switch_on,
+    use_fast_sync_read,
 )
+from robodress.hal.dynamixel.registers import Register
 from robodress.hal.dynamixel.safety_layer import (
     ReadOutcome,
     SafetyLayer,
     SafetyLimits,
-    ServoFault,
     ServoFaultError,
     ServoInfo,
     StopReport,
 )
 from robodress.hal.dynamixel.state_block import StateLayout, plan_state_layout
-from robodress.hal.dynamixel.units import (
-    pack,
-    profile_acceleration_units,
-    profile_velocity_units,
-)
+from robodress.hal.dynamixel.state_reader import StateReader
 from robodress.model.rig import RigModel
 from robodress.safety import CommandFilter, JointLimits, braking_speed
 
@@ -138,16 +134,13 @@ class DynamixelBackend(Backend):
         self.telemetry: Telemetry | None = None
         self.fast_sync_read = False
         self.layout: StateLayout | None = None
-        self._reader: GroupStateRead | None = None
-        self._subset_readers: dict[tuple[int, ...], GroupStateRead] = {}
+        self._reader: StateReader | None = None
         self._state: JointState | None = None
         self._raw_position = np.zeros(len(self.ids), dtype=np.int64)
         self._last_read_attempt = -np.inf
         self._next_tick = 0.0
         self._last_written: np.ndarray | None = None
         self._stop_done = False
-        self._unresponsive: set[int] = set()
-        self._sampled: dict[int, tuple[float, int]] = {}  # id -> (host time [s], tick [ms])
         self._gripper_target: float | None = None
 
     @property
@@ -171,59 +164,24 @@ class DynamixelBackend(Backend):
 
     def _setup(self) -> None:
         bus, cfg = self.bus, self.config.file
-        infos, missing = {}, []
-        for j in self.config.joints:
-            info = bus.ping(j.dxl_id)
-            if info is None:
-                missing.append(f"{j.dxl_id} ({j.joint})")
-            else:
-                infos[j.dxl_id] = info
-        if missing:
-            raise HardwareError(f"servos {', '.join(missing)} do not answer on {cfg.port} at "
-                                f"{cfg.baud} baud: check power, wiring, ids and baud")
-        for j in self.config.joints:
-            if infos[j.dxl_id].model_number != j.table.number:
-                found = infos[j.dxl_id].model or infos[j.dxl_id].model_number
-                raise HardwareError(f"servo {j.dxl_id} ({j.joint}) is a {found}; "
-                                    f"{self.config.path.name} says {j.table.model}")
-        faults = []
-        for j, info in zip(self.config.joints, self._info):
-            bits = bus.read(j.dxl_id, j.table, Register.HARDWARE_ERROR_STATUS)
-            if bits:
-                faults.append(ServoFault(info, "hardware_error", bits, decode_hardware_error(bits)))
-        if faults:
-            raise ServoFaultError(StopReport(
-                "hardware error at connect: clear it with DynamixelBackend.reboot()",
-                tuple(faults), self._clock()))
-        firmware_ok = all(i.firmware >= FAST_SYNC_READ_MIN_FIRMWARE for i in infos.values())
-        self.fast_sync_read = cfg.fast_sync_read == "on" or (
-            cfg.fast_sync_read == "auto" and firmware_ok)
+        infos = check_servos(bus, self.config, self._clock())
+        self.fast_sync_read = use_fast_sync_read(cfg.fast_sync_read, infos)
         self.layout = plan_state_layout([j.table for j in self.config.joints], cfg.state_read)
-        for j in self.config.joints:
-            self._configure_servo(j)
+        for k, j in enumerate(self.config.joints):
+            configure_servo(bus, cfg, j, k, self.limits, self.tick_map, self.layout)
         bus.return_delay_s = cfg.return_delay_us * 1e-6
-        self._reader = bus.group_reader(self.layout.address, self.layout.size, self.ids,
-                                        self.fast_sync_read)
-        self._subset_readers.clear()
-        self._sampled.clear()
+        self._reader = StateReader(bus, self.ids, self.layout, self.fast_sync_read,
+                                   self.config.safety.read_retries, self._dt, self._clock)
         self.safety.clear()
-        self._unresponsive.clear()
-        now = self._clock()
-        outcome = self._poll(now + 0.1, probe=False)
+        outcome = self._poll(self._clock() + 0.1, probe=False)
         self._last_read_attempt = self._clock()
         if not outcome.ok:
             raise HardwareError("the first state read failed; nothing was switched on")
         verdict = self.safety.on_read(outcome)
         if verdict.stop is not None:
             raise ServoFaultError(verdict.stop)
-        self._check_start_pose()
-        present = {i: int(t) for i, t in zip(self.ids, self._raw_position)}
-        bus.sync_write(self._goal_address(), 4, present)
-        for j in self.config.joints:
-            bus.write(j.dxl_id, j.table, Register.TORQUE_ENABLE, 1)
-        wd = max(1, round(self.config.safety.watchdog_ms * 1e-3 / WATCHDOG_UNIT_S))
-        for j in self.config.joints:
-            bus.write(j.dxl_id, j.table, Register.BUS_WATCHDOG, wd)
+        check_start_pose(self._state.q, self.limits, self.rig.joint_names, START_TOLERANCE)
+        switch_on(bus, self.config, self._raw_position)
         self._last_written = self._state.q.copy()
         self._stop_done = False
         self._next_tick = self._clock() + self._dt
@@ -231,131 +189,29 @@ class DynamixelBackend(Backend):
                  bus.port.port_name,
                  "fast sync read" if self.fast_sync_read else "sync read", self.layout.mode)
 
-    def _configure_servo(self, j) -> None:  # noqa: ANN001 - ServoJoint
-        bus, cfg, t, i = self.bus, self.config.file, j.table, j.dxl_id
-        want = {
-            Register.OPERATING_MODE: OPERATING_MODES[cfg.operating_mode],
-            Register.RETURN_DELAY_TIME: cfg.return_delay_us // 2,
-            Register.HOMING_OFFSET: j.homing_offset,
-        }
-        drive = bus.read(i, t, Register.DRIVE_MODE)
-        want[Register.DRIVE_MODE] = drive & ~0b101  # normal direction, velocity-based profile
-        k = self.ids.index(i)
-        if cfg.operating_mode == "position":  # a second layer under the host's limits
-            ends = [int(self.tick_map.to_ticks(lim)[k]) for lim in (self.limits.q_min,
-                                                                    self.limits.q_max)]
-            want[Register.MIN_POSITION_LIMIT], want[Register.MAX_POSITION_LIMIT] = sorted(ends)
-        changes = {r: v for r, v in want.items() if bus.read(i, t, r) != v}
-        if changes:
-            if bus.read(i, t, Register.TORQUE_ENABLE):
-                log.warning("servo %d (%s): torque off to change %s", i, j.joint,
-                            [r.value for r in changes])
-                bus.write(i, t, Register.TORQUE_ENABLE, 0)
-            for r, v in changes.items():
-                bus.write(i, t, r, v)
-        bus.write(i, t, Register.STATUS_RETURN_LEVEL, 2)
-        bus.write(i, t, Register.BUS_WATCHDOG, 0)  # clears a watchdog trip too
-        vel = profile_velocity_units(self.limits.v_max[k:k + 1], t.velocity_unit)[0]
-        acc = profile_acceleration_units(self.limits.a_max[k:k + 1], PROFILE_ACCELERATION_UNIT)[0]
-        bus.write(i, t, Register.PROFILE_VELOCITY, int(vel))
-        bus.write(i, t, Register.PROFILE_ACCELERATION, int(acc))
-        if self.layout is not None and self.layout.mode == "indirect":
-            first = self.layout.indirect[0][0]
-            data = [b for _, target in self.layout.indirect for b in pack(target, 2)]
-            bus.write_bytes(i, first, data)
-
-    def _check_start_pose(self) -> None:
-        q = self._state.q
-        out = (q < self.limits.q_min - START_TOLERANCE) | (q > self.limits.q_max + START_TOLERANCE)
-        if out.any():
-            names = [f"{self.rig.joint_names[k]}={q[k]:.3f}" for k in np.flatnonzero(out)]
-            raise HardwareError(f"joints outside their limits at connect: {names}; move them "
-                                "into range by hand (torque is off) or check the calibration")
-
     def _goal_address(self) -> int:
         return self.config.joints[0].table.spec(Register.GOAL_POSITION).address
 
     # --- the cycle's read ----------------------------------------------------------------
-    def _subset_reader(self, ids: tuple[int, ...]) -> GroupStateRead:
-        if ids not in self._subset_readers:
-            self._subset_readers[ids] = self.bus.group_reader(
-                self.layout.address, self.layout.size, list(ids), self.fast_sync_read)
-        return self._subset_readers[ids]
-
     def _poll(self, deadline: float, probe: bool = True) -> ReadOutcome:
-        """One cycle's state read, retried for the missing servos while time allows."""
-        values: dict[int, dict[str, int]] = {}
-        reader = self._reader
-        started = self._clock()
-        unresponsive: list[int] = []
-        probed: set[int] = set()
-        read_at: dict[int, float] = {}
-        for attempt in range(self.config.safety.read_retries + 1):
-            t0 = self._clock()
-            result = self.bus.group_read(reader)
-            log.debug("attempt %d at %.4f: result %d, %d of %d in %.1f ms", attempt, t0, result,
-                      len(reader.received), len(reader.ids), 1e3 * (self._clock() - t0))
-            for i, data in reader.received.items():
-                v = self.layout.decode(data)
-                if not self._is_stale(i, v["tick"], t0):
-                    values[i] = v
-                    read_at[i] = t0
-            pending = [i for i in self.ids if i not in values]
-            if not pending:
-                break
-            # A servo that stops answering cuts the chain there; a lost reply loses it all.
-            cut = len(pending) < len(reader.ids) or attempt > 0
-            if probe and cut and pending[0] not in probed:
-                probed.add(pending[0])
-                unresponsive += self._probe(pending[0])
-            reader = self._subset_reader(tuple(pending))
-            if self._clock() + 1e-3 * reader.timeout_ms > deadline:
-                break
-        if probe and pending and not probed:  # every reply lost: is the first servo there?
-            unresponsive += self._probe(pending[0])
-        for i, v in values.items():
-            self._unresponsive.discard(i)
-            self._sampled[i] = (read_at[i], v["tick"])
+        """One cycle's state read (retried within the tick), stored and judged."""
+        r = self._reader.read(deadline, probe)
+        for i in r.newly_silent:
+            info = self._info[self.ids.index(i)]
+            self._event("unresponsive", (i,), f"servo {i} ({info.joint}, {info.model}) "
+                        "does not answer")
+            log.error("servo %d (%s) does not answer", i, info.joint)
+        values = r.values
         ok = len(values) == len(self.ids)
-        if not ok:
-            log.debug("state read at %.4f failed: no valid data from %s", started,
-                      [i for i in self.ids if i not in values])
-        self._store(values, started, ok)
-        t = self._clock()
+        self._store(values, r.started, ok)
         return ReadOutcome(
-            time=t,
+            time=self._clock(),
             ok=ok,
             hardware_error={i: v["hardware_error"] for i, v in values.items()},
             temperature={i: float(v["temperature"]) for i, v in values.items()},
             voltage={i: v["voltage"] * 0.1 for i, v in values.items()},
-            unresponsive=tuple(unresponsive),
+            unresponsive=r.unresponsive,
         )
-
-    def _is_stale(self, dxl_id: int, tick: int, t_read: float) -> bool:
-        """True when a reply's Realtime Tick lags the host clock by half a period or more.
-
-        A late reply to an earlier read (it arrived after that read gave up) must not
-        pass for fresh data.
-        """
-        last = self._sampled.get(dxl_id)
-        if last is None:
-            return False
-        t_last, tick_last = last
-        advance_ms = (tick - tick_last) % 32768
-        return advance_ms < (t_read - t_last) * 1000.0 - 500.0 * self._dt
-
-    def _probe(self, dxl_id: int) -> list[int]:
-        """Ping the first servo that did not answer; report it when it stays silent."""
-        if self.bus.probe(dxl_id):
-            return []
-        if dxl_id not in self._unresponsive:
-            self._unresponsive.add(dxl_id)
-            k = self.ids.index(dxl_id)
-            info = self._info[k]
-            self._event("unresponsive", (dxl_id,),
-                        f"servo {dxl_id} ({info.joint}, {info.model}) does not answer")
-            log.error("servo %d (%s) does not answer", dxl_id, info.joint)
-        return [dxl_id]
 
     def _store(self, values: dict[int, dict[str, int]], stamp: float, ok: bool) -> None:
         n = len(self.ids)

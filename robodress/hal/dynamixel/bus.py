@@ -1,54 +1,21 @@
-"""A thin layer over dynamixel-sdk 4.1 that handles its known behaviour.
+"""The serial bus over dynamixel-sdk 4.1: transactions with retries, scans, setup helpers.
 
-Subclasses, never patches, of the SDK's classes:
-
-- :class:`DxlPort` (``PortHandler``): packet timeouts from the port's real latency
-  instead of the 16 ms constant; waits on ``select`` instead of spinning while a
-  reply is due; a monotonic clock; 4.5 Mbps accepted; a vanished port raises
-  :class:`PortLostError`; broadcast ping waits only as long as asked.
-- :class:`StuffingPacketHandler` (``Protocol2PacketHandler``): sends the byte-stuffed
-  packet the SDK computes and then drops.
-- :class:`GroupStateRead` (``GroupSyncRead``): keeps every servo's status error byte
-  (the Alert bit), takes status packets in any order, and reports which ids are
-  missing instead of returning 0 for them.
-
-:class:`DynamixelBus` wraps the transactions the backend and the calibration
-tools use; every one clears the SDK's ``is_using`` flag, which an exception
-in the middle of a transaction would otherwise leave set for good.
+The SDK's known behaviour is handled by the subclasses in
+:mod:`~robodress.hal.dynamixel.sdk_layer`; :class:`DynamixelBus` wraps the
+transactions the backend and the calibration tools use, and every one clears the
+SDK's ``is_using`` flag, which an exception in the middle of a transaction would
+otherwise leave set for good.
 """
 
 from __future__ import annotations
 
 import logging
-import os
-import select
-import termios
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 
 import serial
-from dynamixel_sdk import (
-    COMM_RX_TIMEOUT,
-    COMM_SUCCESS,
-    GroupSyncRead,
-    GroupSyncWrite,
-    PortHandler,
-    Protocol2PacketHandler,
-)
-from dynamixel_sdk.protocol2_packet_handler import (
-    PKT_HEADER0,
-    PKT_HEADER1,
-    PKT_HEADER2,
-    PKT_ID,
-    PKT_LENGTH_H,
-    PKT_LENGTH_L,
-    PKT_RESERVED,
-    TXPACKET_MAX_LEN,
-)
-from dynamixel_sdk.robotis_def import COMM_PORT_BUSY, COMM_TX_ERROR, COMM_TX_FAIL
+from dynamixel_sdk import COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncWrite, Protocol2PacketHandler
 
 from robodress.errors import HardwareError
 from robodress.hal.dynamixel.registers import (
@@ -59,22 +26,29 @@ from robodress.hal.dynamixel.registers import (
     decode_status_error,
     model_numbers,
 )
+from robodress.hal.dynamixel.sdk_layer import (
+    SUPPORTED_BAUDS,
+    DxlPort,
+    GroupStateRead,
+    PortLostError,
+    StuffingPacketHandler,
+    detect_latency_ms,
+)
 from robodress.hal.dynamixel.units import pack, unpack
 
+__all__ = [
+    "SUPPORTED_BAUDS",
+    "BusError",
+    "DxlPort",
+    "DynamixelBus",
+    "GroupStateRead",
+    "PingInfo",
+    "PortLostError",
+    "StuffingPacketHandler",
+    "detect_latency_ms",
+]
+
 log = logging.getLogger(__name__)
-
-#: Line speeds the SDK accepts, plus the servos' 4.5 Mbps.
-SUPPORTED_BAUDS = sorted(
-    {9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1_000_000,
-     1_152_000, 2_000_000, 2_500_000, 3_000_000, 3_500_000, 4_000_000, 4_500_000}
-)
-
-
-_PORT_ERRORS = (serial.SerialException, OSError, termios.error, TypeError)
-
-
-class PortLostError(HardwareError):
-    """The serial port disappeared (unplugged adapter, closed pty)."""
 
 
 class BusError(HardwareError):
@@ -93,194 +67,6 @@ class BusError(HardwareError):
             detail = decode_status_error(error)
         who = f"servo {dxl_id}" if dxl_id is not None else "bus"
         super().__init__(f"{what} on {who} failed: {detail or result}")
-
-
-def detect_latency_ms(port: str) -> float | None:
-    """The FTDI latency timer [ms] of a ``/dev/ttyUSB*`` port, or None when it has none."""
-    try:
-        name = Path(os.path.realpath(port)).name
-    except OSError:
-        return None
-    timer = Path(f"/sys/bus/usb-serial/devices/{name}/latency_timer")
-    try:
-        return float(timer.read_text().strip())
-    except (OSError, ValueError):
-        return None
-
-
-class DxlPort(PortHandler):
-    """``PortHandler`` with real-latency timeouts and blocking waits (see the module docstring).
-
-    Args:
-        port_name: Device path.
-        latency_ms: The adapter's latency [ms] (FTDI latency timer; 0 for a pty).
-        slack_ms: Added to every timeout [ms] (OS scheduling, the servos' processing).
-    """
-
-    def __init__(self, port_name: str, latency_ms: float = 1.0, slack_ms: float = 1.0) -> None:
-        super().__init__(port_name)
-        self.latency_ms = latency_ms
-        self.slack_ms = slack_ms
-        self.window_ms: float | None = None
-
-    def getCurrentTime(self) -> float:  # noqa: N802 - SDK name
-        return time.monotonic() * 1000.0
-
-    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802
-        self.packet_start_time = self.getCurrentTime()
-        self.packet_timeout = (
-            self.tx_time_per_byte * packet_length + 2.0 * self.latency_ms + self.slack_ms
-        )
-
-    def setPacketTimeoutMillis(self, msec: float) -> None:  # noqa: N802
-        if self.window_ms is not None:
-            msec = min(msec, self.window_ms)
-        super().setPacketTimeoutMillis(msec)
-
-    def getCFlagBaud(self, baudrate: int) -> int:  # noqa: N802
-        return baudrate if baudrate in SUPPORTED_BAUDS else -1
-
-    def deadline_ms(self) -> float:
-        return self.packet_start_time + self.packet_timeout
-
-    def readPort(self, length: int) -> bytes:  # noqa: N802
-        try:
-            if self.ser.in_waiting == 0:
-                remaining = (self.deadline_ms() - self.getCurrentTime()) / 1000.0
-                if remaining > 0:
-                    select.select([self.ser.fileno()], [], [], remaining)
-            return self.ser.read(length)
-        except _PORT_ERRORS as exc:
-            raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
-
-    def writePort(self, packet: list[int]) -> int:  # noqa: N802
-        try:
-            return self.ser.write(bytes(packet))
-        except _PORT_ERRORS as exc:
-            raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
-
-    def clearPort(self) -> None:  # noqa: N802
-        try:
-            self.ser.reset_input_buffer()
-        except _PORT_ERRORS as exc:
-            raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
-
-
-class StuffingPacketHandler(Protocol2PacketHandler):
-    """Protocol 2.0 handler that sends the byte-stuffed instruction packet."""
-
-    def txPacket(self, port: PortHandler, txpacket: list[int]) -> int:  # noqa: N802
-        if port.is_using:
-            return COMM_PORT_BUSY
-        port.is_using = True
-        packet = list(self.addStuffing(list(txpacket)))
-        total = (packet[PKT_LENGTH_L] | packet[PKT_LENGTH_H] << 8) + 7
-        if total > TXPACKET_MAX_LEN:
-            port.is_using = False
-            return COMM_TX_ERROR
-        packet[PKT_HEADER0], packet[PKT_HEADER1], packet[PKT_HEADER2] = 0xFF, 0xFF, 0xFD
-        packet[PKT_RESERVED] = 0x00
-        crc = self.updateCRC(0, packet, total - 2)
-        packet[total - 2], packet[total - 1] = crc & 0xFF, crc >> 8
-        # The callers read the (unstuffed) instruction fields back from txpacket.
-        txpacket[PKT_HEADER0:PKT_RESERVED + 1] = packet[PKT_HEADER0:PKT_RESERVED + 1]
-        port.clearPort()
-        if port.writePort(packet[:total]) != total:
-            port.is_using = False
-            return COMM_TX_FAIL
-        return COMM_SUCCESS
-
-
-class GroupStateRead(GroupSyncRead):
-    """Sync Read / Fast Sync Read that keeps error bytes and names the missing servos.
-
-    After :meth:`read`, :attr:`received` maps id -> data bytes, :attr:`errors`
-    id -> status error byte, and :attr:`missing` lists the ids without a valid reply
-    (in the order they were asked).
-    """
-
-    def __init__(
-        self,
-        port: DxlPort,
-        ph: StuffingPacketHandler,
-        address: int,
-        length: int,
-        ids: list[int],
-        fast: bool,
-        per_servo_delay_ms: float = 0.0,
-    ) -> None:
-        super().__init__(port, ph, address, length)
-        for i in ids:
-            self.addParam(i)
-        self.ids = list(ids)
-        self.fast = fast
-        self.per_servo_delay_ms = per_servo_delay_ms
-        self.received: dict[int, bytes] = {}
-        self.errors: dict[int, int] = {}
-        self.missing: list[int] = list(ids)
-
-    def read(self) -> int:
-        """One transaction; returns the SDK result (``COMM_SUCCESS`` when no id is missing)."""
-        self.received, self.errors, self.missing = {}, {}, list(self.ids)
-        result = self.fastSyncReadTxPacket() if self.fast else self.txPacket()
-        if result != COMM_SUCCESS:
-            return result
-        self.port.packet_timeout = self.timeout_ms
-        return self.fastSyncReadRxPacket() if self.fast else self.rxPacket()
-
-    @property
-    def timeout_ms(self) -> float:
-        """How long the replies may take [ms]: their bytes, the return delays, latency, slack."""
-        n, size = len(self.ids), self.data_length
-        reply_bytes = 8 + (size + 4) * n if self.fast else (11 + size) * n
-        port = self.port
-        return (reply_bytes * port.tx_time_per_byte + n * self.per_servo_delay_ms
-                + 2.0 * port.latency_ms + port.slack_ms)
-
-    def rxPacket(self) -> int:  # noqa: N802
-        self.last_result = False
-        pending = list(self.ids)
-        deadline = self.port.deadline_ms()
-        while pending:
-            rx, result = self.ph.rxPacket(self.port, False)
-            if result == COMM_SUCCESS:
-                dxl_id = rx[PKT_ID]
-                n = (rx[PKT_LENGTH_L] | rx[PKT_LENGTH_H] << 8) - 4
-                if dxl_id in pending and n == self.data_length:
-                    self._keep(dxl_id, rx[8], rx[9 : 9 + n])
-                    pending.remove(dxl_id)
-                continue
-            if self.port.getCurrentTime() >= deadline:
-                break
-        return self._finish(pending)
-
-    def fastSyncReadRxPacket(self) -> int:  # noqa: N802
-        self.last_result = False
-        rx, result = self.ph.rxPacket(self.port, True)
-        n, idx = self.data_length, 8
-        pending = list(self.ids)
-        for expected in self.ids:
-            seg_end = idx + n + 4
-            if len(rx) < seg_end or rx[idx + 1] != expected:
-                break
-            if result != COMM_SUCCESS:  # a cut-off packet: trust only segments whose CRC holds
-                crc = rx[seg_end - 2] | rx[seg_end - 1] << 8
-                if self.ph.updateCRC(0, rx, seg_end - 2) != crc:
-                    break
-            self._keep(expected, rx[idx], rx[idx + 2 : idx + 2 + n])
-            pending.remove(expected)
-            idx = seg_end
-        return self._finish(pending)
-
-    def _keep(self, dxl_id: int, error: int, data: list[int]) -> None:
-        self.received[dxl_id] = bytes(data)
-        self.errors[dxl_id] = int(error)
-        self.data_dict[dxl_id] = bytearray(data)
-
-    def _finish(self, pending: list[int]) -> int:
-        self.missing = pending
-        self.last_result = not pending
-        return COMM_SUCCESS if not pending else COMM_RX_TIMEOUT
 
 
 @dataclass(frozen=True)
@@ -330,6 +116,7 @@ class DynamixelBus:
         self.retries = retries
         self.return_delay_s = 500e-6
         self.alerts: set[int] = set()
+        self._writers: dict[tuple[int, int], GroupSyncWrite] = {}
 
     # --- lifecycle -----------------------------------------------------------------------
     @property
@@ -450,9 +237,15 @@ class DynamixelBus:
     # --- group -------------------------------------------------------------------------
     def sync_write(self, address: int, size: int, values: dict[int, int]) -> None:
         """One Sync Write of ``size``-byte ``values`` (id -> value); no reply."""
-        gsw = GroupSyncWrite(self.port, self.ph, address, size)
-        for dxl_id, v in values.items():
-            gsw.addParam(dxl_id, pack(int(v), size))
+        gsw = self._writers.get((address, size))
+        if gsw is None or set(gsw.data_dict) != set(values):
+            gsw = GroupSyncWrite(self.port, self.ph, address, size)
+            self._writers[(address, size)] = gsw
+            for dxl_id, v in values.items():
+                gsw.addParam(dxl_id, pack(int(v), size))
+        else:
+            for dxl_id, v in values.items():
+                gsw.changeParam(dxl_id, pack(int(v), size))
         with self._transaction():
             result = gsw.txPacket()
         if result != COMM_SUCCESS:

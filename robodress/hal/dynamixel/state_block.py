@@ -10,11 +10,15 @@ contiguous block from 70 to 146 instead (77 bytes per servo).
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
+from functools import cached_property
 
 from robodress.errors import ConfigError
 from robodress.hal.dynamixel.registers import ControlTable, Register
-from robodress.hal.dynamixel.units import unpack
+
+_CODES = {(1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h",
+          (4, False): "I", (4, True): "i"}
 
 #: Fields of the state and the register holding each, in read order.
 STATE_FIELDS: tuple[tuple[str, tuple[Register, ...]], ...] = (
@@ -55,12 +59,20 @@ class StateLayout:
     slots: dict[str, FieldSlot]
     indirect: tuple[tuple[int, int], ...] = ()
 
+    @cached_property
+    def _struct(self) -> tuple[struct.Struct, tuple[str, ...]]:
+        """One little-endian struct for the whole block (padding between the fields)."""
+        fmt, pos, names = "<", 0, []
+        for name, s in sorted(self.slots.items(), key=lambda kv: kv[1].offset):
+            fmt += "x" * (s.offset - pos) + _CODES[(s.size, s.signed)]
+            pos = s.offset + s.size
+            names.append(name)
+        return struct.Struct(fmt), tuple(names)
+
     def decode(self, data: bytes | bytearray) -> dict[str, int]:
         """Field values from one servo's block (signed where the register is)."""
-        return {
-            name: unpack(data[s.offset : s.offset + s.size], s.signed)
-            for name, s in self.slots.items()
-        }
+        st, names = self._struct
+        return dict(zip(names, st.unpack_from(data)))
 
 
 def _field_register(table: ControlTable, candidates: tuple[Register, ...]) -> Register:

@@ -30,13 +30,25 @@ from multiprocessing.connection import Connection
 from types import TracebackType
 
 from robodress.errors import HardwareError
+from robodress.hal.dynamixel.emulator import protocol as p
 from robodress.hal.dynamixel.emulator.chain import FaultConfig, ServoChain
-from robodress.hal.dynamixel.emulator.protocol import InstructionParser
+from robodress.hal.dynamixel.emulator.protocol import Instruction, InstructionParser
 from robodress.hal.dynamixel.emulator.servo import ServoSpec
 
 log = logging.getLogger(__name__)
 
 _TCGETS2 = 0x802C542A
+
+
+def _answering(ins: Instruction, n_servos: int) -> int:
+    """How many servos answer ``ins`` (each adds its Return Delay Time)."""
+    if ins.dxl_id != p.BROADCAST_ID:
+        return 1
+    if ins.instruction in (p.SYNC_READ, p.FAST_SYNC_READ):
+        return max(0, len(ins.params) - 4)
+    if ins.instruction == p.BULK_READ:
+        return len(ins.params) // 5
+    return n_servos
 
 
 def pty_speed(fd: int) -> int:
@@ -52,7 +64,10 @@ class EmulatorOptions:
 
     Attributes:
         seed: Seed of the fault generator.
-        realtime: Delay each reply by the servo's Return Delay Time and its wire time.
+        realtime: Pace the bus like a half-duplex wire at the pty's baud rate: an
+            instruction occupies the wire for its bytes (after whatever is still on it),
+            each answering servo waits its Return Delay Time, and a reply is written
+            when its last byte would have arrived.
         boot_time: How long a rebooted servo stays silent [s].
         log_goals: Record every Goal Position write (time, ticks) per servo.
     """
@@ -163,6 +178,7 @@ class _Server:
         self._wake_r, self._wake_w = os.pipe()
         self._running = True
         self.vanish_requested = False
+        self._wire_free = 0.0
         self.scheduled: list[tuple[float, str, tuple]] = []
         self.fired: list[tuple[str, tuple, float]] = []
 
@@ -255,10 +271,22 @@ class _Server:
                 except (IndexError, KeyError, ValueError) as exc:  # a malformed packet
                     log.warning("emulator: packet 0x%02x ignored: %s", ins.instruction, exc)
                     continue
+            if self.options.realtime:
+                self._pace(ins, reply, baud, now)
             if reply and self.master >= 0:
-                if self.options.realtime:
-                    time.sleep(500e-6 + len(reply) * 10.0 / baud)
                 os.write(self.master, reply)
+
+    def _pace(self, ins: Instruction, reply: bytes, baud: int, now: float) -> None:
+        """Sleep until ``reply`` would be complete on a wire at ``baud`` [bit/s]."""
+        byte_s = 10.0 / baud
+        end = max(now, self._wire_free) + (10 + len(ins.params)) * byte_s
+        if reply:
+            delay = next(iter(self.chain.servos.values())).return_delay_s
+            end += _answering(ins, len(self.chain.servos)) * delay + len(reply) * byte_s
+            wait = end - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+        self._wire_free = end
 
     def _on_control(self, conn: Connection) -> bool:
         try:
