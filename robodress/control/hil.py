@@ -12,19 +12,30 @@ to the task's start pose, then the task's actions.
   against the rig's own collision spheres and the body's obstacle spheres, and
   refuses it with a :class:`~robodress.errors.SafetyError` (the filter goes back to
   the last pose written, so the safe stop holds a pose that was checked);
-- a keep-alive thread: while the controller computes (an action planning its path)
-  it reads the state each period and rewrites the last goal, so the servos' Bus
-  Watchdog does not trip and faults are still seen;
+- a keep-alive thread: while the controller computes (an action planning its path,
+  the twin stepping) it rewrites the last goal each period, so the servos' Bus
+  Watchdog does not trip;
 - a lock around every bus access, shared by the controller's thread and the keep-alive.
 
 Enter or space (at a terminal) and Ctrl-C stop the session at the next tick, in the
 backend's safe stop; a second Ctrl-C interrupts at once (the backend's exit still
-stops the rig). ``cloth_source: camera`` is refused (no perception layer yet);
-actions that need a cloth observation (align, a drag with ``offset_from``) need the
-twin's cloth in lockstep, which this module does not run yet: such tasks are refused
-before anything moves. The session is recorded in a run folder: ``ticks.jsonl``
-(the controller's tick log), ``bus.jsonl`` (per-tick servo telemetry and bus
-events), ``session.log`` and ``summary.json``.
+stops the rig). ``cloth_source: camera`` is refused (no perception layer yet).
+
+When an action needs a cloth observation (approach, align, a drag with ``offset_from``;
+any action type other than track, idle, grip, release, stretch and drag) and the
+task says ``cloth_source: sim``, the twin runs in lockstep after the move to the start
+pose (:meth:`HilBackend.attach_twin`): the task's scene is built at the start pose, the
+twin gets every command written to the servos and steps one control period per tick,
+and its cloth is the observation. The session then runs at the twin's pace: ticks
+take as long as the twin needs (slower than real time), each still moves at most one
+period's worth of the speed limits, so no servo exceeds them, and state stamps follow
+the twin's clock so action timeouts mean what they mean in the twin. The controller
+runs this phase without overrun checks; the keep-alive feeds the servos while the twin
+steps. The twin's verdict (dressed or not, the ratios) goes into the summary.
+
+The session is recorded in a run folder: ``ticks.jsonl`` (the controller's tick log,
+its ticks numbered across both phases), ``bus.jsonl`` (per-tick servo telemetry and
+bus events), ``session.log`` and ``summary.json``.
 """
 
 from __future__ import annotations
@@ -52,11 +63,20 @@ from robodress.actions.solvers import SolverCache
 from robodress.actions.track import Track
 from robodress.control import runfolder, tasks
 from robodress.control.controller import Controller, RunResult
-from robodress.control.session import build_actions, check_task, pose_vector
+from robodress.control.session import (
+    TrialObserver,
+    TrialVariation,
+    build_actions,
+    check_task,
+    final_metrics,
+    pose_vector,
+    scene_params,
+    world_from_scene,
+)
 from robodress.control.ticklog import TickLog
 from robodress.control.world import World, capsule_spheres
 from robodress.errors import ConfigError, HardwareError, RobodressError, SafetyError
-from robodress.hal.base import CommandReport, JointState
+from robodress.hal.base import Backend, ClothObservation, CommandReport, JointState
 from robodress.hal.dynamixel.backend import DynamixelBackend
 from robodress.hal.dynamixel.bus import DynamixelBus
 from robodress.hal.dynamixel.config import HardwareConfig, load_hw_config
@@ -148,6 +168,28 @@ class HilBackend(DynamixelBackend):
         self._sent: np.ndarray | None = None
         self._quit = threading.Event()
         self._thread: threading.Thread | None = None
+        self.twin: Backend | None = None
+        self._t_attach = self._twin0 = 0.0
+
+    # --- the twin in lockstep --------------------------------------------------------------
+    def attach_twin(self, twin: Backend) -> None:
+        """Follow the session with ``twin`` (connected) from now on.
+
+        The twin gets every command written, steps one control period per tick and
+        supplies the cloth; state stamps then run at its pace.
+        """
+        with self._lock:
+            self._t_attach = super().read_state().stamp
+            self._twin0 = twin.read_state().stamp
+            self.twin = twin
+
+    def _stamp(self, hw_stamp: float) -> float:
+        if self.twin is None:
+            return hw_stamp
+        return self._t_attach + self.twin.read_state().stamp - self._twin0
+
+    def _cloth_observation(self) -> ClothObservation | None:
+        return self.twin.cloth_observation() if self.twin is not None else None
 
     # --- the shadow ------------------------------------------------------------------------
     def _write_positions(self, q: np.ndarray) -> None:
@@ -159,6 +201,8 @@ class HilBackend(DynamixelBackend):
             raise
         super()._write_positions(q)
         self._sent = q.copy()
+        if self.twin is not None:
+            self.twin.send_positions(q)
 
     # --- one thread at a time on the bus ---------------------------------------------------
     def _locked(self, fn: Callable[..., Any], *args: Any) -> Any:
@@ -185,25 +229,41 @@ class HilBackend(DynamixelBackend):
         self._locked(super().close)
 
     def read_state(self) -> JointState:
-        return self._locked(super().read_state)
+        s = self._locked(super().read_state)
+        return s if self.twin is None else JointState(s.q, s.qd, self._stamp(s.stamp))
 
     def send_positions(self, q_target: np.ndarray) -> CommandReport:
         return self._locked(super().send_positions, q_target)
 
     def wait_for_tick(self) -> float:
-        return self._locked(super().wait_for_tick)
+        t = self._locked(super().wait_for_tick)
+        if self.twin is None:
+            return t
+        self.twin.wait_for_tick()  # outside the lock: the keep-alive feeds the servos meanwhile
+        return self._stamp(t)
 
     def grip(self, effector: str, feature: str) -> None:
         self._locked(super().grip, effector, feature)
+        if self.twin is not None:
+            self.twin.grip(effector, feature)
 
     def release(self, effector: str) -> None:
         self._locked(super().release, effector)
+        if self.twin is not None:
+            self.twin.release(effector)
 
     def safe_stop(self) -> None:
         self._locked(super().safe_stop)
+        if self.twin is not None:
+            self.twin.safe_stop()
 
     def _keep_alive(self) -> None:
-        """While nobody else uses the bus for 1.5 periods: read the state, rewrite the goal."""
+        """While nobody else uses the bus for 1.5 periods: rewrite the last goal.
+
+        The goal was checked and written already, so holding it is safe; the Sync Write
+        needs no reply, so a busy Python thread (a path being planned) cannot make it
+        fail the way a state read with its tight timeout would.
+        """
         period = self.control_dt
         while not self._quit.wait(period):
             if time.monotonic() - self._last_bus < 1.5 * period:
@@ -211,13 +271,10 @@ class HilBackend(DynamixelBackend):
             if not self._lock.acquire(timeout=period):
                 continue
             try:
-                if not self.connected or self.stop_report is not None:
-                    continue
-                super().read_state()
-                if self.safety.may_write(time.monotonic()) and self._last_written is not None:
+                if self.connected and self.stop_report is None and self._last_written is not None:
                     self._write_goal(self._last_written)
-                self.keepalive_cycles += 1
-            except RobodressError as exc:  # the stop is latched: the next send raises it
+                    self.keepalive_cycles += 1
+            except RobodressError as exc:  # the port is gone: the next cycle raises it
                 self.keepalive_error = exc
                 log.error("keep-alive: %s", exc)
             finally:
@@ -279,10 +336,14 @@ class StopKeys:
 
 
 # --- what a session needs before it starts ---------------------------------------------------
+#: Action types that never look at the cloth (a drag does only with ``offset_from``).
+BLIND_ACTIONS = frozenset({"track", "idle", "grip", "release", "stretch", "drag"})
+
+
 def cloth_needs(task: tasks.Task) -> list[tuple[int, str]]:
     """Actions that need a cloth observation: (index, type)."""
     return [(i, a.type) for i, a in enumerate(task.actions)
-            if a.type == "align" or (a.type == "drag" and a.offset_from is not None)]
+            if a.type not in BLIND_ACTIONS or getattr(a, "offset_from", None) is not None]
 
 
 def session_world(task: tasks.Task, rig: RigModel) -> World:
@@ -361,9 +422,9 @@ def plan_lines(task: tasks.Task, rig: RigModel, backend: DynamixelBackend, q_now
         elif a.type in ("grip", "release"):
             text = f"{a.type} {a.effector}" + (f" on {a.feature}" if a.type == "grip" else "")
         else:
-            limit = a.timeout if a.type == "align" else a.max_seconds
-            extra += limit
-            text = f"{a.type} {a.effector}  <= {limit:g} s"
+            limit = getattr(a, "timeout", None) or getattr(a, "max_seconds", None)
+            extra += limit or 0.0
+            text = f"{a.type} {a.effector}" + (f"  <= {limit:g} s" if limit else "")
         lines.append(f"  {i + 1} {text}")
     return lines, expected, extra
 
@@ -398,10 +459,12 @@ class _TickRecorder:
         self.backend, self.keys = backend, keys
         self.fh: IO[str] = path.open("w")
         self._events = 0
+        self.offset = 0
 
     def __call__(self, tick: int, record: dict[str, Any]) -> None:
         be = self.backend
-        line: dict[str, Any] = {"tick": tick, "t": record["t"], "tick_ms": record.get("tick_ms")}
+        line: dict[str, Any] = {"tick": tick + self.offset, "t": record["t"],
+                                "tick_ms": record.get("tick_ms")}
         tel = be.telemetry
         if tel is not None:
             line.update(temperature_max=float(tel.temperature.max()),
@@ -452,6 +515,7 @@ def run_session(
     latency_ms: float | None = None,
     slack_ms: float = 1.0,
     stop_event: threading.Event | None = None,
+    twin: bool = True,
     confirm: Callable[[str], bool] = _ask_terminal,
     seed: int = 0,
     out: IO[str] | None = None,
@@ -471,6 +535,7 @@ def run_session(
         latency_ms: The adapter's latency [ms] (None: the FTDI latency timer).
         slack_ms: Added to every packet timeout [ms].
         stop_event: Set it to stop the session (the stop keys set it too).
+        twin: Run the twin in lockstep when an action needs the cloth (else refuse them).
         confirm: Asks the question before anything moves.
         seed: Seed of the planners' random generator.
         out: Where the plan and the verdict are printed (stdout).
@@ -490,17 +555,22 @@ def run_session(
         raise ConfigError(task_path, "cloth_source", "camera needs the perception layer, which "
                           "this version does not have yet: a hardware session cannot run it")
     needs = cloth_needs(t)
-    if needs:
+    if needs and not twin:
         i, kind = needs[0]
-        raise ConfigError(task_path, f"actions[{i}]", f"{kind} needs a cloth observation; on "
-                          "hardware that is the twin's cloth in lockstep (cloth_source: sim), "
-                          "which this version does not run yet. Hardware sessions run tracks, "
-                          "idles, grips, releases, stretches and drags without offset_from")
+        raise ConfigError(task_path, f"actions[{i}]", f"{kind} needs a cloth observation: the "
+                          "twin's cloth in lockstep, which this session was told not to run")
     rig = load_rig(t.rig)
     config = load_hw_config(hw_config, rig)
-    world = session_world(t, rig)
-    check_task(t, task_path, rig, world)
     q_start = pose_vector(rig, rig.home, t.poses[t.start_pose])
+    scene = None
+    if needs:
+        from robodress.hal.sim import build_scene  # noqa: PLC0415 - MuJoCo scenes only here
+
+        scene = build_scene(scene_params(t, TrialVariation(), q_start), rig=rig)
+        world = world_from_scene(scene, rig)
+    else:
+        world = session_world(t, rig)
+    check_task(t, task_path, rig, world)
     root = runs_root if runs_root is not None else (
         run_dir.parent if run_dir is not None else runfolder.DEFAULT_RUNS_DIR)
     first = previous_sessions(root, config) == 0
@@ -525,6 +595,11 @@ def run_session(
           + (f", at most {max_seconds:g} s" if max_seconds else ""), file=out)
     print("  speed limits [rad/s]: " + ", ".join(
         f"{n} {v:.2f}" for n, v in zip(rig.joint_names, backend.limits.v_max)), file=out)
+    for g in t.grips:
+        print(f"  the task starts with the garment's {g.feature} held by {g.effector}", file=out)
+    if scene is not None:
+        print("  cloth: the twin's, in lockstep (the session runs at the twin's pace, slower "
+              "than real time)", file=out)
     print("  stop: Enter or space (at this terminal), or Ctrl-C", file=out)
     if not yes and not confirm("switch torque on and start?"):
         print("aborted: nothing moved", file=out)
@@ -532,7 +607,7 @@ def run_session(
     run_dir = run_dir or runfolder.new_run_dir(f"hil-{t.name}", root)
     run_dir.mkdir(parents=True, exist_ok=True)
     session_log = _SessionLog(run_dir)
-    ticklog = TickLog(run_dir / "ticks.jsonl")
+    ticklog = _Ticks(run_dir / "ticks.jsonl")
     ticklog.write({"header": {"kind": "hil", "task": t.name, "task_file": str(task_path),
                               "rig": str(rig.path), "joints": rig.joint_names,
                               "dt": backend.control_dt, "seed": seed, "hw_config": str(hw_config),
@@ -549,8 +624,12 @@ def run_session(
         try:
             with backend:
                 ctx = ActionContext(backend, rig, kin, world, np.random.default_rng(seed))
-                controller = Controller(ctx, ticklog, realtime=True, on_tick=recorder)
-                result = controller.run(actions, max_seconds)
+                if scene is None:
+                    controller = Controller(ctx, ticklog, realtime=True, on_tick=recorder)
+                    result = controller.run(actions, max_seconds)
+                else:
+                    result = _run_lockstep(ctx, scene, actions, ticklog, recorder, max_seconds,
+                                           scale, t, summary)
             code = _exit_code(result, backend, keys)
         except KeyboardInterrupt:
             code = EXIT_INTERRUPTED
@@ -578,6 +657,64 @@ def run_session(
     print(f"session {word}" + (f": {summary.get('reason')}" if summary.get("reason") else "")
           + f" -> {run_dir}", file=out)
     return code
+
+
+class _Ticks(TickLog):
+    """The tick log of a session run in phases: tick numbers continue across them."""
+
+    offset = 0
+
+    def write(self, record: dict[str, Any]) -> None:
+        if "tick" in record:
+            record = {**record, "tick": record["tick"] + self.offset}
+        super().write(record)
+
+
+def _merge(a: RunResult, b: RunResult) -> RunResult:
+    return RunResult(b.completed, a.outcomes + b.outcomes, b.failure, b.reason, a.ticks + b.ticks,
+                     a.sim_seconds + b.sim_seconds, a.wall_seconds + b.wall_seconds,
+                     a.overruns + b.overruns, a.clips + b.clips)
+
+
+def _run_lockstep(ctx: ActionContext, scene: Any, actions: list[ActionPrimitive], ticklog: _Ticks,
+                  recorder: _TickRecorder, max_seconds: float | None, scale: float,
+                  task: tasks.Task, summary: dict[str, Any]) -> RunResult:
+    """The move to the start in real time, then the task with the twin in lockstep."""
+    from robodress.hal.sim import SimBackend  # noqa: PLC0415
+
+    backend: HilBackend = ctx.backend  # type: ignore[assignment]
+    first = Controller(ctx, ticklog, realtime=True, on_tick=recorder).run(actions[:1], max_seconds)
+    if not first.completed or first.failure is not None or first.reason:
+        return first
+    twin = SimBackend(scene, speed_scale=scale)
+    twin.connect()
+    try:
+        backend.attach_twin(twin)
+        observer = TrialObserver(twin, ctx.rig, ctx.kin, ctx.world)
+        ticklog.offset = recorder.offset = first.ticks
+
+        gaps: list[float] = []
+
+        def hook(tick: int, record: dict[str, Any]) -> None:
+            observer(tick, record)
+            gaps.append(float(np.abs(twin.read_state().q - np.asarray(record["q"])).max()))
+            recorder(tick, record)
+
+        rest = None if max_seconds is None else max(max_seconds - first.sim_seconds, 1e-3)
+        second = Controller(ctx, ticklog, realtime=False, on_tick=hook).run(actions[1:], rest)
+        try:
+            m = final_metrics(task, second, observer, ticklog, twin, ctx)
+            summary["twin"] = {k: getattr(m, k) for k in (
+                "success", "failure", "whole_arm_ratio", "upper_arm_ratio", "crossed", "pierced",
+                "peak_contact_force_n")}
+        except RobodressError as exc:
+            summary["twin"] = {"error": str(exc)}
+        if gaps:  # how far the twin's rig and the servos drifted apart [rad]
+            summary["twin"].update(pose_gap_max=max(gaps), pose_gap_median=float(np.median(gaps)))
+    finally:
+        backend.twin = None
+        twin.close()
+    return _merge(first, second)
 
 
 def _exit_code(result: RunResult, backend: HilBackend, keys: StopKeys) -> int:

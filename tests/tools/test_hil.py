@@ -123,8 +123,9 @@ def test_the_stop_key_ends_in_a_safe_stop(session):
 
 def test_refusals_before_anything_moves(session, tmp_path):
     emu, hw, task, runs = session
-    with pytest.raises(ConfigError, match="align needs a cloth observation"):
-        hil.run_session(hw, "sleeve", 1.0, True, None, None, None, runs_root=runs, **BUS)
+    with pytest.raises(ConfigError, match="approach needs a cloth observation"):
+        hil.run_session(hw, "sleeve", 1.0, True, None, None, None, runs_root=runs, twin=False,
+                        **BUS)
     camera = tmp_path / "camera.yaml"
     camera.write_text(SHORT_TASK + "cloth_source: camera\n")
     with pytest.raises(ConfigError, match="needs the perception layer"):
@@ -207,3 +208,21 @@ def test_plan_times():
     v, a = np.array([1.0, 2.0]), np.array([4.0, 4.0])
     assert hil.min_time(np.array([1.0, 0.0]), v, a) == pytest.approx(1.25)
     assert hil.min_time(np.array([0.0, 0.25]), v, a) == pytest.approx(0.5)
+
+
+@pytest.mark.slow
+def test_the_sleeve_task_runs_to_the_end_with_the_twin_in_lockstep(session, capsys):
+    emu, hw, _, runs = session
+    code = hil.run_session(hw, "sleeve", 1.0, True, None, None, None, runs_root=runs, **BUS)
+    s, run_dir = summary_of(runs)
+    assert code == 0, s["reason"]
+    assert [a["label"] for a in s["actions"]] == [
+        "0:to_start", "0:approach", "1:align", "2:stretch", "3:drag", "4:release", "5:idle"]
+    assert all(a["status"] == "done" for a in s["actions"])
+    twin = s["twin"]
+    assert {"success", "whole_arm_ratio", "crossed", "pierced", "pose_gap_max"} <= set(twin)
+    assert twin["crossed"] and not twin["pierced"]  # the hand went through the armhole
+    assert s["keepalive_cycles"] > 0 and s["shadow"]["refusals"] == 0
+    ticks = [json.loads(x) for x in (run_dir / "ticks.jsonl").read_text().splitlines()[1:]]
+    assert [r["tick"] for r in ticks] == list(range(len(ticks))) and len(ticks) == s["ticks"]
+    assert "cloth: the twin's, in lockstep" in capsys.readouterr().out
