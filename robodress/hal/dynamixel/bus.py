@@ -10,12 +10,19 @@ otherwise leave set for good.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import serial
-from dynamixel_sdk import COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncWrite, Protocol2PacketHandler
+from dynamixel_sdk import (
+    COMM_RX_CORRUPT,
+    COMM_RX_TIMEOUT,
+    COMM_SUCCESS,
+    GroupSyncWrite,
+    Protocol2PacketHandler,
+)
 
 from robodress.errors import HardwareError
 from robodress.hal.dynamixel.registers import (
@@ -170,7 +177,9 @@ class DynamixelBus:
 
     def _retry(self, what: str, dxl_id: int, fn):  # noqa: ANN001, ANN202
         result, error, value = COMM_RX_TIMEOUT, 0, None
-        for _ in range(self.retries + 1):
+        for attempt in range(self.retries + 1):
+            if attempt:  # let a late reply to the last attempt land, so the next one flushes it
+                time.sleep(1e-3 * (self.port.latency_ms + self.port.slack_ms))
             with self._transaction():
                 value, result, error = fn()
             if result == COMM_SUCCESS:
@@ -203,12 +212,11 @@ class DynamixelBus:
         """Read raw bytes."""
         def fn():  # noqa: ANN202
             data, result, error = self.ph.readTxRx(self.port, dxl_id, address, length)
+            if result == COMM_SUCCESS and len(data) != length:  # a late reply to another read
+                result = COMM_RX_CORRUPT
             return bytes(data), result, error
 
-        data = self._retry(f"read {length} B at {address}", dxl_id, fn)
-        if len(data) != length:
-            raise BusError(f"read at {address}", dxl_id, COMM_RX_TIMEOUT)
-        return data
+        return self._retry(f"read {length} B at {address}", dxl_id, fn)
 
     def write_bytes(self, dxl_id: int, address: int, data: bytes | list[int]) -> None:
         """Write raw bytes and wait for the status packet."""
