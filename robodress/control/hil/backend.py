@@ -1,0 +1,157 @@
+"""The Dynamixel backend of a session: shadow check, keep-alive, bus lock, twin in lockstep."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from robodress.control.hil.shadow import ShadowCheck
+from robodress.errors import RobodressError, SafetyError
+from robodress.hal.base import Backend, ClothObservation, CommandReport, JointState
+from robodress.hal.dynamixel.backend import DynamixelBackend
+from robodress.hal.dynamixel.config import HardwareConfig
+from robodress.model import RigModel
+
+log = logging.getLogger(__name__)
+
+
+class HilBackend(DynamixelBackend):
+    """:class:`DynamixelBackend` with the shadow check, a keep-alive and a bus lock.
+
+    Args:
+        rig: The rig.
+        config: The validated hardware config.
+        shadow: The pose check run before every write.
+        keepalive: Start the keep-alive thread at connect.
+        **kwargs: Passed to :class:`DynamixelBackend` (``bus``, ``speed_scale``, ...).
+    """
+
+    def __init__(self, rig: RigModel, config: HardwareConfig, shadow: ShadowCheck,
+                 keepalive: bool = True, **kwargs: Any) -> None:
+        super().__init__(rig, config, **kwargs)
+        self.shadow = shadow
+        self.keepalive = keepalive
+        self.keepalive_cycles = 0
+        self.keepalive_error: RobodressError | None = None
+        self._lock = threading.RLock()
+        self._last_bus = 0.0
+        self._sent: np.ndarray | None = None
+        self._quit = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.twin: Backend | None = None
+        self._t_attach = self._twin0 = 0.0
+
+    # --- the twin in lockstep --------------------------------------------------------------
+    def attach_twin(self, twin: Backend) -> None:
+        """Follow the session with ``twin`` (connected) from now on.
+
+        The twin gets every command written, steps one control period per tick and
+        supplies the cloth; state stamps then run at its pace.
+        """
+        with self._lock:
+            self._t_attach = super().read_state().stamp
+            self._twin0 = twin.read_state().stamp
+            self.twin = twin
+
+    def _stamp(self, hw_stamp: float) -> float:
+        if self.twin is None:
+            return hw_stamp
+        return self._t_attach + self.twin.read_state().stamp - self._twin0
+
+    def _cloth_observation(self) -> ClothObservation | None:
+        return self.twin.cloth_observation() if self.twin is not None else None
+
+    # --- the shadow ------------------------------------------------------------------------
+    def _write_positions(self, q: np.ndarray) -> None:
+        try:
+            self.shadow.check(q)
+        except SafetyError:
+            if self._sent is not None:
+                self.filter.reset(self._sent)  # the safe stop holds the last pose written
+            raise
+        super()._write_positions(q)
+        self._sent = q.copy()
+        if self.twin is not None:
+            self.twin.send_positions(q)
+
+    # --- one thread at a time on the bus ---------------------------------------------------
+    def _locked(self, fn: Callable[..., Any], *args: Any) -> Any:
+        with self._lock:
+            try:
+                return fn(*args)
+            finally:
+                self._last_bus = time.monotonic()
+
+    def connect(self) -> None:
+        self._locked(super().connect)
+        self._sent = self.filter.q_cmd.copy()
+        if self.keepalive and self._thread is None:
+            self._quit.clear()
+            self._thread = threading.Thread(target=self._keep_alive, daemon=True,
+                                            name="hil-keepalive")
+            self._thread.start()
+
+    def close(self) -> None:
+        self._quit.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self._locked(super().close)
+
+    def read_state(self) -> JointState:
+        s = self._locked(super().read_state)
+        return s if self.twin is None else JointState(s.q, s.qd, self._stamp(s.stamp))
+
+    def send_positions(self, q_target: np.ndarray) -> CommandReport:
+        return self._locked(super().send_positions, q_target)
+
+    def wait_for_tick(self) -> float:
+        t = self._locked(super().wait_for_tick)
+        if self.twin is None:
+            return t
+        self.twin.wait_for_tick()  # outside the lock: the keep-alive feeds the servos meanwhile
+        return self._stamp(t)
+
+    def grip(self, effector: str, feature: str) -> None:
+        self._locked(super().grip, effector, feature)
+        if self.twin is not None:
+            self.twin.grip(effector, feature)
+
+    def release(self, effector: str) -> None:
+        self._locked(super().release, effector)
+        if self.twin is not None:
+            self.twin.release(effector)
+
+    def safe_stop(self) -> None:
+        self._locked(super().safe_stop)
+        if self.twin is not None:
+            self.twin.safe_stop()
+
+    def _keep_alive(self) -> None:
+        """While nobody else uses the bus for 1.5 periods: rewrite the last goal.
+
+        The goal was checked and written already, so holding it is safe; the Sync Write
+        needs no reply, so a busy Python thread (a path being planned) cannot make it
+        fail the way a state read with its tight timeout would.
+        """
+        period = self.control_dt
+        while not self._quit.wait(period):
+            if time.monotonic() - self._last_bus < 1.5 * period:
+                continue
+            if not self._lock.acquire(timeout=period):
+                continue
+            try:
+                if self.connected and self.stop_report is None and self._last_written is not None:
+                    self._write_goal(self._last_written)
+                    self.keepalive_cycles += 1
+            except RobodressError as exc:  # the port is gone: the next cycle raises it
+                self.keepalive_error = exc
+                log.error("keep-alive: %s", exc)
+            finally:
+                self._last_bus = time.monotonic()
+                self._lock.release()

@@ -1,0 +1,287 @@
+"""``robodress run``: one task on the servos, from the checks to the summary."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from robodress.actions.base import ActionContext, ActionPrimitive
+from robodress.actions.solvers import SolverCache
+from robodress.actions.track import Track
+from robodress.control import runfolder, tasks
+from robodress.control.controller import Controller, RunResult
+from robodress.control.hil.backend import HilBackend
+from robodress.control.hil.keys import StopKeys
+from robodress.control.hil.prepare import (
+    EXIT_FAULT,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_OPERATOR,
+    cloth_needs,
+    plan_lines,
+    precheck,
+    previous_sessions,
+    session_world,
+)
+from robodress.control.hil.record import SessionLog, TickRecorder, Ticks, merge, result_json
+from robodress.control.hil.shadow import ShadowCheck
+from robodress.control.session import (
+    TrialObserver,
+    TrialVariation,
+    build_actions,
+    check_task,
+    final_metrics,
+    pose_vector,
+    scene_params,
+    world_from_scene,
+)
+from robodress.errors import ConfigError, RobodressError
+from robodress.hal.dynamixel.bus import DynamixelBus
+from robodress.hal.dynamixel.config import load_hw_config
+from robodress.model import MujocoKinematics, load_rig
+
+log = logging.getLogger(__name__)
+
+#: Speed scale of the first session on a rig (per hw_config and calibration).
+FIRST_SESSION_SPEED = 0.5
+
+
+def _ask_terminal(question: str) -> bool:
+    try:
+        return input(f"{question} [y/N] ").strip().lower() in ("y", "yes")
+    except EOFError:
+        return False
+
+
+def run_session(
+    hw_config: str | Path,
+    task: str | Path,
+    speed_scale: float | None = None,
+    yes: bool = False,
+    max_seconds: float | None = None,
+    port_override: str | None = None,
+    run_dir: Path | None = None,
+    *,
+    runs_root: Path | None = None,
+    latency_ms: float | None = None,
+    slack_ms: float = 1.0,
+    stop_event: threading.Event | None = None,
+    twin: bool = True,
+    confirm: Callable[[str], bool] = _ask_terminal,
+    seed: int = 0,
+    out: IO[str] | None = None,
+) -> int:
+    """Run ``task`` on the servos of ``hw_config`` (see the module docstring); the exit code.
+
+    Args:
+        hw_config: The hardware config.
+        task: A shipped task's name or a task file.
+        speed_scale: Fraction of the speed limits; None: 0.5 for the first session on this
+            config and calibration (found in the run folders), else 1.
+        yes: Do not ask before moving.
+        max_seconds: End the session (normally) after this long [s].
+        port_override: Use this port instead of the config's.
+        run_dir: The run folder (a new one under ``runs_root`` when None).
+        runs_root: Where run folders are (``./runs`` by default).
+        latency_ms: The adapter's latency [ms] (None: the FTDI latency timer).
+        slack_ms: Added to every packet timeout [ms].
+        stop_event: Set it to stop the session (the stop keys set it too).
+        twin: Run the twin in lockstep when an action needs the cloth (else refuse them).
+        confirm: Asks the question before anything moves.
+        seed: Seed of the planners' random generator.
+        out: Where the plan and the verdict are printed (stdout).
+
+    Returns:
+        0 completed without a fault (reaching ``max_seconds`` included), 1 a fault stopped it,
+        3 the operator stopped it, 130 interrupted.
+
+    Raises:
+        ConfigError: The config or the task is invalid or cannot run on hardware (nothing moved).
+        HardwareError: The servos are not ready (nothing moved).
+    """
+    out = out or sys.stdout
+    task_path = tasks.resolve_task_path(task)
+    t = tasks.load_task(task_path)
+    if t.cloth_source == "camera":
+        raise ConfigError(task_path, "cloth_source", "camera needs the perception layer, which "
+                          "this version does not have yet: a hardware session cannot run it")
+    needs = cloth_needs(t)
+    if needs and not twin:
+        i, kind = needs[0]
+        raise ConfigError(task_path, f"actions[{i}]", f"{kind} needs a cloth observation: the "
+                          "twin's cloth in lockstep, which this session was told not to run")
+    rig = load_rig(t.rig)
+    config = load_hw_config(hw_config, rig)
+    q_start = pose_vector(rig, rig.home, t.poses[t.start_pose])
+    scene = None
+    if needs:
+        from robodress.hal.sim import build_scene  # noqa: PLC0415 - MuJoCo scenes only here
+
+        scene = build_scene(scene_params(t, TrialVariation(), q_start), rig=rig)
+        world = world_from_scene(scene, rig)
+    else:
+        world = session_world(t, rig)
+    check_task(t, task_path, rig, world)
+    root = runs_root if runs_root is not None else (
+        run_dir.parent if run_dir is not None else runfolder.DEFAULT_RUNS_DIR)
+    first = previous_sessions(root, config) == 0
+    scale = speed_scale if speed_scale is not None else (FIRST_SESSION_SPEED if first else 1.0)
+    port = port_override or config.file.port
+    bus = DynamixelBus(port, config.file.baud, latency_ms=latency_ms, slack_ms=slack_ms)
+    q_now = precheck(bus, config)
+    kin = MujocoKinematics(rig)
+    shadow = ShadowCheck(rig, kin, world.obstacles)
+    shadow.check(q_now, "measured pose")
+    backend = HilBackend(rig, config, shadow, bus=bus, speed_scale=scale)
+    solvers = SolverCache(rig, max_obstacles=len(world.obstacles.radii))
+    actions: list[ActionPrimitive] = [Track("0:to_start", [q_start], rig.arm_joint_indices)]
+    actions += build_actions(t, rig, solvers, q_start)
+    lines, expected, extra = plan_lines(t, rig, backend, q_now, q_start)
+    print(f"robodress run: {t.name} on {len(config.joints)} servos at {port} "
+          f"({config.file.baud} baud), speed scale {scale:g}"
+          + (" (first session on this calibration)" if first and speed_scale is None else ""),
+          file=out)
+    print("\n".join(lines), file=out)
+    print(f"  expected >= {expected:.1f} s" + (f" (+ up to {extra:g} s)" if extra else "")
+          + (f", at most {max_seconds:g} s" if max_seconds else ""), file=out)
+    print("  speed limits [rad/s]: " + ", ".join(
+        f"{n} {v:.2f}" for n, v in zip(rig.joint_names, backend.limits.v_max)), file=out)
+    for g in t.grips:
+        print(f"  the task starts with the garment's {g.feature} held by {g.effector}", file=out)
+    if scene is not None:
+        print("  cloth: the twin's, in lockstep (the session runs at the twin's pace, slower "
+              "than real time)", file=out)
+    print("  stop: Enter or space (at this terminal), or Ctrl-C", file=out)
+    if not yes and not confirm("switch torque on and start?"):
+        print("aborted: nothing moved", file=out)
+        return EXIT_OPERATOR
+    run_dir = run_dir or runfolder.new_run_dir(f"hil-{t.name}", root)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    session_log = SessionLog(run_dir)
+    ticklog = Ticks(run_dir / "ticks.jsonl")
+    ticklog.write({"header": {"kind": "hil", "task": t.name, "task_file": str(task_path),
+                              "rig": str(rig.path), "joints": rig.joint_names,
+                              "dt": backend.control_dt, "seed": seed, "hw_config": str(hw_config),
+                              "port": port, "speed_scale": scale,
+                              "q_start": q_start.tolist()}})
+    summary: dict[str, Any] = {
+        "kind": "hil", "task": t.name, "task_file": str(task_path),
+        "hw_config": str(config.path.resolve()), "calibration": str(config.calibration_path),
+        "calibration_created": config.calibration.created, "port": port,
+        "speed_scale": scale, "first_session": first, "max_seconds": max_seconds}
+    code, result = EXIT_FAULT, None
+    with StopKeys(stop_event) as keys:
+        recorder = TickRecorder(backend, run_dir / "bus.jsonl", keys)
+        try:
+            with backend:
+                ctx = ActionContext(backend, rig, kin, world, np.random.default_rng(seed))
+                if scene is None:
+                    controller = Controller(ctx, ticklog, realtime=True, on_tick=recorder)
+                    result = controller.run(actions, max_seconds)
+                else:
+                    result = _run_lockstep(ctx, scene, actions, ticklog, recorder, max_seconds,
+                                           scale, t, summary)
+            code = _exit_code(result, backend, keys)
+        except KeyboardInterrupt:
+            code = EXIT_INTERRUPTED
+            summary["reason"] = "interrupted (Ctrl-C twice)"
+        except RobodressError as exc:
+            summary.update(failure=type(exc).__name__, reason=str(exc))
+            log.error("session: %s", exc)
+        finally:
+            recorder.close()
+            ticklog.close()
+    report = backend.stop_report
+    summary.update(result_json(result) if result is not None else {"completed": False})
+    summary.update(exit_code=code, stop_report=str(report) if report else None,
+                   events=[{"t": e.time, "kind": e.kind, "ids": list(e.ids), "detail": e.detail}
+                           for e in backend.events],
+                   shadow={"checks": shadow.checks, "refusals": shadow.refusals},
+                   keepalive_cycles=backend.keepalive_cycles,
+                   files={"ticks": "ticks.jsonl", "bus": "bus.jsonl", "log": "session.log"})
+    if code == EXIT_FAULT and summary.get("reason"):
+        log.error("session stopped: %s", summary["reason"])
+    session_log.close()
+    runfolder.write_summary(run_dir, summary)
+    word = {EXIT_OK: "done", EXIT_OPERATOR: "stopped by the operator",
+            EXIT_INTERRUPTED: "interrupted"}.get(code, "STOPPED BY A FAULT")
+    print(f"session {word}" + (f": {summary.get('reason')}" if summary.get("reason") else "")
+          + f" -> {run_dir}", file=out)
+    return code
+
+
+def _run_lockstep(ctx: ActionContext, scene: Any, actions: list[ActionPrimitive], ticklog: Ticks,
+                  recorder: TickRecorder, max_seconds: float | None, scale: float,
+                  task: tasks.Task, summary: dict[str, Any]) -> RunResult:
+    """The move to the start in real time, then the task with the twin in lockstep."""
+    from robodress.hal.sim import SimBackend  # noqa: PLC0415
+
+    backend: HilBackend = ctx.backend  # type: ignore[assignment]
+    first = Controller(ctx, ticklog, realtime=True, on_tick=recorder).run(actions[:1], max_seconds)
+    if not first.completed or first.failure is not None or first.reason:
+        return first
+    twin = SimBackend(scene, speed_scale=scale)
+    twin.connect()
+    try:
+        backend.attach_twin(twin)
+        observer = TrialObserver(twin, ctx.rig, ctx.kin, ctx.world)
+        ticklog.offset = recorder.offset = first.ticks
+
+        gaps: list[float] = []
+
+        def hook(tick: int, record: dict[str, Any]) -> None:
+            observer(tick, record)
+            gaps.append(float(np.abs(twin.read_state().q - np.asarray(record["q"])).max()))
+            recorder(tick, record)
+
+        rest = None if max_seconds is None else max(max_seconds - first.sim_seconds, 1e-3)
+        second = Controller(ctx, ticklog, realtime=False, on_tick=hook).run(actions[1:], rest)
+        try:
+            m = final_metrics(task, second, observer, ticklog, twin, ctx)
+            summary["twin"] = {k: getattr(m, k) for k in (
+                "success", "failure", "whole_arm_ratio", "upper_arm_ratio", "crossed", "pierced",
+                "peak_contact_force_n")}
+        except RobodressError as exc:
+            summary["twin"] = {"error": str(exc)}
+        if gaps:  # how far the twin's rig and the servos drifted apart [rad]
+            summary["twin"].update(pose_gap_max=max(gaps), pose_gap_median=float(np.median(gaps)))
+    finally:
+        backend.twin = None
+        twin.close()
+    return merge(first, second)
+
+
+def _exit_code(result: RunResult, backend: HilBackend, keys: StopKeys) -> int:
+    if keys.event.is_set() and result.failure is not None:
+        return EXIT_OPERATOR
+    if result.completed and result.failure is None and backend.stop_report is None:
+        return EXIT_OK
+    return EXIT_FAULT
+
+
+def add_run_arguments(parser: Any) -> None:
+    """The options of ``robodress run`` (for the CLI's subparser)."""
+    parser.add_argument("--hw", required=True, help="hardware config (hw_config/*.yaml)")
+    parser.add_argument("--task", required=True, help="a shipped task's name or a task file")
+    parser.add_argument("--speed-scale", type=float,
+                        help="fraction of the speed limits (default: 0.5 on a rig's first "
+                        "session, else 1)")
+    parser.add_argument("--yes", action="store_true", help="start without asking")
+    parser.add_argument("--max-seconds", type=float, help="end the session after this long")
+    parser.add_argument("--port", help="serial port (overrides the config's)")
+    parser.add_argument("--runs", help="folder for run folders (default: ./runs)")
+    parser.add_argument("--latency-ms", type=float, help="adapter latency [ms]")
+    parser.add_argument("--slack-ms", type=float, default=1.0, help="packet timeout slack [ms]")
+
+
+def main_run(args: Any) -> int:
+    """``robodress run``: :func:`run_session` with the options of :func:`add_run_arguments`."""
+    return run_session(args.hw, args.task, args.speed_scale, args.yes, args.max_seconds,
+                       args.port, None, runs_root=Path(args.runs) if args.runs else None,
+                       latency_ms=args.latency_ms, slack_ms=args.slack_ms)
