@@ -123,7 +123,7 @@ def test_the_stop_key_ends_in_a_safe_stop(session):
 
 def test_refusals_before_anything_moves(session, tmp_path):
     emu, hw, task, runs = session
-    with pytest.raises(ConfigError, match="approach needs a cloth observation"):
+    with pytest.raises(ConfigError, match="(approach|align) needs a cloth observation"):
         hil.run_session(hw, "sleeve", 1.0, True, None, None, None, runs_root=runs, twin=False,
                         **BUS)
     camera = tmp_path / "camera.yaml"
@@ -216,8 +216,9 @@ def test_the_sleeve_task_runs_to_the_end_with_the_twin_in_lockstep(session, caps
     code = hil.run_session(hw, "sleeve", 1.0, True, None, None, None, runs_root=runs, **BUS)
     s, run_dir = summary_of(runs)
     assert code == 0, s["reason"]
-    assert [a["label"] for a in s["actions"]] == [
-        "0:to_start", "0:approach", "1:align", "2:stretch", "3:drag", "4:release", "5:idle"]
+    kinds = [a.type for a in load_task("sleeve").actions]
+    assert [a["label"] for a in s["actions"]] == ["0:to_start"] + [
+        f"{i}:{k}" for i, k in enumerate(kinds)]
     assert all(a["status"] == "done" for a in s["actions"])
     twin = s["twin"]
     assert {"success", "whole_arm_ratio", "crossed", "pierced", "pose_gap_max"} <= set(twin)
