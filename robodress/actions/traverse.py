@@ -25,7 +25,9 @@ from robodress.hal.base import JointState
 from robodress.ik import IKRequest, IKTerms
 
 TARGET_SPACING = 0.04  # [m] between consecutive keyframe targets
-KEYFRAME_TOLERANCE = 0.01  # [m] a keyframe further than this from its target fails the plan
+# [m] a keyframe further than this from its target fails the plan; cloth needs no finer
+# aim, and a path node just off a limb may lie a centimetre or two out of reach.
+KEYFRAME_TOLERANCE = 0.03
 KEYFRAME_MARGIN = 0.005  # [m] keyframes keep this far from static body parts
 
 
@@ -145,8 +147,10 @@ class Drag(_PlannedTraversal):
         max_seconds: float,
         solvers: SolverCache,
         offset_from: str | None = None,
+        stop_short: float = 0.0,
     ) -> None:
         super().__init__(label, effector, max_seconds, solvers)
+        self.stop_short = stop_short
         self.along = along
         self.offset = np.asarray(offset, dtype=float)
         self.offset_from = offset_from
@@ -163,6 +167,11 @@ class Drag(_PlannedTraversal):
                 names = [*ctx.rig.joint_names, *ctx.world.body_points]
                 raise UnknownNameError("drag path node", name, names)
             nodes.append(point + offset)
+        if self.stop_short > 0 and len(nodes) >= 2:
+            # End short of the last joint (a sleeve pulled over the shoulder joint slips off
+            # the arm's axis): back along the last segment.
+            last = nodes[-1] - nodes[-2]
+            nodes[-1] = nodes[-1] - self.stop_short * last / np.linalg.norm(last)
         return nodes
 
     def plan(self, ctx: ActionContext, state: JointState) -> list[np.ndarray]:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from robodress.actions.align import Align, limb_capsules
+from robodress.actions.approach import Approach
 from robodress.actions.base import ActionContext, ActionPrimitive
 from robodress.actions.grip import Grip, Idle, Release
 from robodress.actions.solvers import SolverCache
@@ -91,6 +92,9 @@ def build_actions(
             joints = np.intersect1d(moved, rig.arm_joint_indices)
             base = poses[-1]
             out.append(Track(label, poses, joints if len(joints) else rig.arm_joint_indices))
+        elif a.type == "approach":
+            seed = pose_vector(rig, base, task.poses[a.seed_pose])
+            out.append(Approach(label, a.effector, a.feature, a.target, a.distance, seed, solvers))
         elif a.type == "align":
             out.append(
                 Align(
@@ -116,6 +120,7 @@ def build_actions(
                     a.max_seconds,
                     solvers,
                     a.offset_from,
+                    a.stop_short,
                 )
             )
     return out
@@ -345,8 +350,11 @@ def scene_params(
         "mass": g.mass,
         "friction": g.friction * variation.friction_scale,
         "edge_solref": g.edge_solref / variation.stiffness_scale,
+        "interior_depth": g.interior_depth,
         "q_start": tuple(float(x) for x in q_start),
     }
+    if task.grips:
+        params["grip_arc_deg"] = task.grips[0].arc_deg
     if task.hold.arc_in_pad_plane is not None:
         params["arc_in_pad_plane"] = task.hold.arc_in_pad_plane
     tilt = (task.hold.tilt_deg or 0.0) + (variation.tilt_deg or 0.0)

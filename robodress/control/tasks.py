@@ -76,6 +76,17 @@ class TrackAction(_Strict):
     plan: bool = True
 
 
+class ApproachAction(_Strict):
+    """Go above and outside an opening found on the cloth (the pre-alignment pose)."""
+
+    type: Literal["approach"]
+    effector: str
+    feature: str = Field(description="the opening (e.g. armhole)")
+    target: str = Field(description="a loop inside the garment: the normal points away from it")
+    distance: float = Field(0.1, gt=0.0, le=0.5, description="[m] outside the opening")
+    seed_pose: str = Field(description="a key of `poses`: the IK's start and reference")
+
+
 class AlignAction(_Strict):
     """The seed's cloth-aware alignment of an effector with a feature."""
 
@@ -105,6 +116,7 @@ class DragAction(_Strict):
     effector: str
     along: list[str] = Field(min_length=1, description="joint anchors, e.g. r_wrist_pitch")
     offset: list[float] = Field(default=[0.0, 0.0, 0.0], min_length=3, max_length=3)
+    stop_short: float = Field(0.0, ge=0.0, le=0.3, description="[m] end before the last node")
     offset_from: str | None = Field(
         None, description="add the offset from this feature's centroid to the effector at the start"
     )
@@ -116,6 +128,7 @@ Action = Annotated[
     | ReleaseAction
     | IdleAction
     | TrackAction
+    | ApproachAction
     | AlignAction
     | StretchAction
     | DragAction,
@@ -156,12 +169,17 @@ class Task(_Strict):
         if self.start_pose not in self.poses:
             raise ValueError(f"start_pose {self.start_pose!r} is not in poses {sorted(self.poses)}")
         for i, action in enumerate(self.actions):
-            for pose in getattr(action, "poses", []):
+            seed = getattr(action, "seed_pose", None)
+            named = [*getattr(action, "poses", []), *([seed] if seed else [])]
+            for pose in named:
                 if pose not in self.poses:
                     raise ValueError(
                         f"actions[{i}] names pose {pose!r}; poses are {sorted(self.poses)}"
                     )
         return self
+
+
+ACTION_TYPES = ("align", "approach", "drag", "grip", "idle", "release", "stretch", "track")
 
 
 def shipped_tasks() -> list[str]:
@@ -187,7 +205,7 @@ def _field_path(loc: tuple[Any, ...]) -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in {"grip", "release", "idle", "track", "align", "stretch", "drag"} and out:
+        elif part in ACTION_TYPES and out:
             continue  # the discriminator's tag, not a field
         else:
             out += ("." if out else "") + str(part)
@@ -220,6 +238,6 @@ def load_task(name_or_path: str | Path) -> Task:
                 path,
                 field + ".type",
                 msg,
-                ["align", "drag", "grip", "idle", "release", "stretch", "track"],
+                ACTION_TYPES,
             ) from None
         raise ConfigError(path, field or None, msg) from None

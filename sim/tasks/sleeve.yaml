@@ -8,7 +8,7 @@ description: Right arm into a sleeve held by the left clamp (reference rig).
 scene: sleeve
 garment: {kind: sleeve, radius: 0.06, length: 0.45, n_vertices: 528, interior_depth: 0.09}
 grips:
-  - {effector: l_clamp, feature: armhole, arc_deg: 120}
+  - {effector: l_clamp, feature: armhole, arc_deg: 140}
 # The rim is held in the pad's face plane below a downward-pointing clamp, its opening
 # facing the right arm; the left forearm stays clear of the space above it.
 hold: {arc_in_pad_plane: true}
@@ -20,17 +20,23 @@ poses:
      l_wrist_pitch: -1.59, l_wrist_roll: -0.973, l_clamp: 0.0,
      r_shoulder_pitch: 0.0, r_shoulder_roll: 0.2, r_shoulder_yaw: 0.0, r_elbow: 0.3,
      r_wrist_pitch: 0.0, r_wrist_roll: 0.0}
-  # Hand above and outside the opening (on the arm's side), pointing inward into it.
+  # Seed of the approach: hand above and outside the opening, pointing inward into it.
   pre_align:
     {r_shoulder_pitch: 1.268, r_shoulder_roll: 0.843, r_shoulder_yaw: -1.5, r_elbow: 1.429,
      r_wrist_pitch: 0.154, r_wrist_roll: 0.0}
+  raise: {r_shoulder_pitch: 1.35}
 actions:
-  - {type: track, poses: [pre_align]}
+  - {type: approach, effector: r_hand, feature: armhole, target: armhole_target, distance: 0.11,
+     seed_pose: pre_align}
   - {type: align, effector: r_hand, feature: armhole, target: armhole_target, step: 0.007,
      timeout: 8.0}
   - {type: stretch, effector: r_hand, anchor: l_clamp, distance: 0.08}
   - {type: drag, effector: l_clamp, along: [r_wrist_pitch, r_elbow, r_shoulder_pitch],
-     offset_from: armhole}
+     offset_from: armhole, stop_short: 0.02}
+  # Raise the dressed arm toward horizontal before letting go, so the sleeve does not
+  # slide back down a steep arm (measured: at 1000 vertices a 45-degree arm let the
+  # armhole slide 12 cm in the second after the release).
+  - {type: track, poses: [raise]}
   - {type: release, effector: l_clamp}
   - {type: idle, seconds: 1.0}
 success:

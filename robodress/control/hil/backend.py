@@ -31,8 +31,14 @@ class HilBackend(DynamixelBackend):
         **kwargs: Passed to :class:`DynamixelBackend` (``bus``, ``speed_scale``, ...).
     """
 
-    def __init__(self, rig: RigModel, config: HardwareConfig, shadow: ShadowCheck,
-                 keepalive: bool = True, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        rig: RigModel,
+        config: HardwareConfig,
+        shadow: ShadowCheck,
+        keepalive: bool = True,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(rig, config, **kwargs)
         self.shadow = shadow
         self.keepalive = keepalive
@@ -92,8 +98,9 @@ class HilBackend(DynamixelBackend):
         self._sent = self.filter.q_cmd.copy()
         if self.keepalive and self._thread is None:
             self._quit.clear()
-            self._thread = threading.Thread(target=self._keep_alive, daemon=True,
-                                            name="hil-keepalive")
+            self._thread = threading.Thread(
+                target=self._keep_alive, daemon=True, name="hil-keepalive"
+            )
             self._thread.start()
 
     def close(self) -> None:

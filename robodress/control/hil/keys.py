@@ -19,7 +19,6 @@ class OperatorStop(SafetyError):
     """The person at the rig stopped the session (Enter, space or Ctrl-C)."""
 
 
-
 class StopKeys:
     """Enter / space at a terminal and Ctrl-C set :attr:`event` (a second Ctrl-C interrupts).
 
@@ -62,8 +61,12 @@ class StopKeys:
             self._thread.start()
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self._done.set()
         if self._thread is not None:
             self._thread.join(timeout=1.0)

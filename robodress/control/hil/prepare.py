@@ -27,8 +27,11 @@ BLIND_ACTIONS = frozenset({"track", "idle", "grip", "release", "stretch", "drag"
 
 def cloth_needs(task: tasks.Task) -> list[tuple[int, str]]:
     """Actions that need a cloth observation: (index, type)."""
-    return [(i, a.type) for i, a in enumerate(task.actions)
-            if a.type not in BLIND_ACTIONS or getattr(a, "offset_from", None) is not None]
+    return [
+        (i, a.type)
+        for i, a in enumerate(task.actions)
+        if a.type not in BLIND_ACTIONS or getattr(a, "offset_from", None) is not None
+    ]
 
 
 def session_world(task: tasks.Task, rig: RigModel) -> World:
@@ -38,8 +41,11 @@ def session_world(task: tasks.Task, rig: RigModel) -> World:
     from robodress.hal.sim.scenes import layout  # noqa: PLC0415
 
     g = task.garment
-    world = World(garment=make_sleeve(g.radius, g.length, n_vertices=g.n_vertices,
-                                      interior_depth=g.interior_depth))
+    world = World(
+        garment=make_sleeve(
+            g.radius, g.length, n_vertices=g.n_vertices, interior_depth=g.interior_depth
+        )
+    )
     if layout(task.scene).has_mannequin:
         m = Mannequin()
         world.body_points = {f"mannequin_{k}": np.asarray(v) for k, v in m.points().items()}
@@ -72,8 +78,9 @@ def precheck(bus: DynamixelBus, config: HardwareConfig) -> np.ndarray:
             homing = bus.read(j.dxl_id, j.table, Register.HOMING_OFFSET)
             ticks.append(present - homing + j.homing_offset)
     if problems:
-        raise HardwareError(f"not ready on {bus.port.port_name}: {'; '.join(problems)} "
-                            "(robodress-check tells more)")
+        raise HardwareError(
+            f"not ready on {bus.port.port_name}: {'; '.join(problems)} (robodress-check tells more)"
+        )
     return config.tick_map().to_rad(np.array(ticks, dtype=np.int64))
 
 
@@ -85,8 +92,13 @@ def min_time(dq: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
     return float(t.max()) if len(t) else 0.0
 
 
-def plan_lines(task: tasks.Task, rig: RigModel, backend: DynamixelBackend, q_now: np.ndarray,
-               q_start: np.ndarray) -> tuple[list[str], float, float]:
+def plan_lines(
+    task: tasks.Task,
+    rig: RigModel,
+    backend: DynamixelBackend,
+    q_now: np.ndarray,
+    q_start: np.ndarray,
+) -> tuple[list[str], float, float]:
     """The plan in words, the expected time [s] and the extra time actions may take [s]."""
     lim = backend.limits
     t_move = min_time(q_start - q_now, lim.v_max, lim.a_max)
@@ -122,8 +134,11 @@ def previous_sessions(root: Path, config: HardwareConfig) -> int:
             s = json.loads(summary.read_text())
         except (OSError, ValueError):
             continue
-        if (s.get("kind") == "hil" and s.get("hw_config") == str(config.path.resolve())
-                and s.get("calibration_created") == config.calibration.created
-                and s.get("exit_code") == EXIT_OK):
+        if (
+            s.get("kind") == "hil"
+            and s.get("hw_config") == str(config.path.resolve())
+            and s.get("calibration_created") == config.calibration.created
+            and s.get("exit_code") == EXIT_OK
+        ):
             n += 1
     return n

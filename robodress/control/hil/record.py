@@ -24,17 +24,21 @@ class TickRecorder:
 
     def __call__(self, tick: int, record: dict[str, Any]) -> None:
         be = self.backend
-        line: dict[str, Any] = {"tick": tick + self.offset, "t": record["t"],
-                                "tick_ms": record.get("tick_ms")}
+        line: dict[str, Any] = {
+            "tick": tick + self.offset,
+            "t": record["t"],
+            "tick_ms": record.get("tick_ms"),
+        }
         tel = be.telemetry
         if tel is not None:
-            line.update(temperature_max=float(tel.temperature.max()),
-                        voltage_min=float(tel.voltage.min()),
-                        hardware_error=[int(i) for i, b in zip(be.ids, tel.hardware_error) if b])
-        new = be.events[self._events:]
+            line.update(
+                temperature_max=float(tel.temperature.max()),
+                voltage_min=float(tel.voltage.min()),
+                hardware_error=[int(i) for i, b in zip(be.ids, tel.hardware_error) if b],
+            )
+        new = be.events[self._events :]
         if new:
-            line["events"] = [{"kind": e.kind, "ids": list(e.ids), "detail": e.detail}
-                              for e in new]
+            line["events"] = [{"kind": e.kind, "ids": list(e.ids), "detail": e.detail} for e in new]
             self._events = len(be.events)
         self.fh.write(json.dumps(line) + "\n")
         if self.keys.event.is_set():
@@ -49,8 +53,9 @@ class SessionLog:
 
     def __init__(self, run_dir: Path) -> None:
         self.handler = logging.FileHandler(run_dir / "session.log")
-        self.handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: "
-                                                    "%(message)s"))
+        self.handler.setFormatter(
+            logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
+        )
         self.logger = logging.getLogger("robodress")
         self.level = self.logger.level
         self.logger.addHandler(self.handler)
@@ -75,13 +80,28 @@ class Ticks(TickLog):
 
 
 def merge(a: RunResult, b: RunResult) -> RunResult:
-    return RunResult(b.completed, a.outcomes + b.outcomes, b.failure, b.reason, a.ticks + b.ticks,
-                     a.sim_seconds + b.sim_seconds, a.wall_seconds + b.wall_seconds,
-                     a.overruns + b.overruns, a.clips + b.clips)
+    return RunResult(
+        b.completed,
+        a.outcomes + b.outcomes,
+        b.failure,
+        b.reason,
+        a.ticks + b.ticks,
+        a.sim_seconds + b.sim_seconds,
+        a.wall_seconds + b.wall_seconds,
+        a.overruns + b.overruns,
+        a.clips + b.clips,
+    )
 
 
 def result_json(r: RunResult) -> dict[str, Any]:
-    return {"completed": r.completed, "failure": r.failure, "reason": r.reason,
-            "ticks": r.ticks, "session_seconds": r.sim_seconds, "wall_seconds": r.wall_seconds,
-            "overruns": r.overruns, "clips": r.clips,
-            "actions": [o.__dict__ for o in r.outcomes]}
+    return {
+        "completed": r.completed,
+        "failure": r.failure,
+        "reason": r.reason,
+        "ticks": r.ticks,
+        "session_seconds": r.sim_seconds,
+        "wall_seconds": r.wall_seconds,
+        "overruns": r.overruns,
+        "clips": r.clips,
+        "actions": [o.__dict__ for o in r.outcomes],
+    }

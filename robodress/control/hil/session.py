@@ -109,13 +109,21 @@ def run_session(
     task_path = tasks.resolve_task_path(task)
     t = tasks.load_task(task_path)
     if t.cloth_source == "camera":
-        raise ConfigError(task_path, "cloth_source", "camera needs the perception layer, which "
-                          "this version does not have yet: a hardware session cannot run it")
+        raise ConfigError(
+            task_path,
+            "cloth_source",
+            "camera needs the perception layer, which "
+            "this version does not have yet: a hardware session cannot run it",
+        )
     needs = cloth_needs(t)
     if needs and not twin:
         i, kind = needs[0]
-        raise ConfigError(task_path, f"actions[{i}]", f"{kind} needs a cloth observation: the "
-                          "twin's cloth in lockstep, which this session was told not to run")
+        raise ConfigError(
+            task_path,
+            f"actions[{i}]",
+            f"{kind} needs a cloth observation: the "
+            "twin's cloth in lockstep, which this session was told not to run",
+        )
     rig = load_rig(t.rig)
     config = load_hw_config(hw_config, rig)
     q_start = pose_vector(rig, rig.home, t.poses[t.start_pose])
@@ -128,8 +136,11 @@ def run_session(
     else:
         world = session_world(t, rig)
     check_task(t, task_path, rig, world)
-    root = runs_root if runs_root is not None else (
-        run_dir.parent if run_dir is not None else runfolder.DEFAULT_RUNS_DIR)
+    root = (
+        runs_root
+        if runs_root is not None
+        else (run_dir.parent if run_dir is not None else runfolder.DEFAULT_RUNS_DIR)
+    )
     first = previous_sessions(root, config) == 0
     scale = speed_scale if speed_scale is not None else (FIRST_SESSION_SPEED if first else 1.0)
     port = port_override or config.file.port
@@ -143,20 +154,32 @@ def run_session(
     actions: list[ActionPrimitive] = [Track("0:to_start", [q_start], rig.arm_joint_indices)]
     actions += build_actions(t, rig, solvers, q_start)
     lines, expected, extra = plan_lines(t, rig, backend, q_now, q_start)
-    print(f"robodress run: {t.name} on {len(config.joints)} servos at {port} "
-          f"({config.file.baud} baud), speed scale {scale:g}"
-          + (" (first session on this calibration)" if first and speed_scale is None else ""),
-          file=out)
+    print(
+        f"robodress run: {t.name} on {len(config.joints)} servos at {port} "
+        f"({config.file.baud} baud), speed scale {scale:g}"
+        + (" (first session on this calibration)" if first and speed_scale is None else ""),
+        file=out,
+    )
     print("\n".join(lines), file=out)
-    print(f"  expected >= {expected:.1f} s" + (f" (+ up to {extra:g} s)" if extra else "")
-          + (f", at most {max_seconds:g} s" if max_seconds else ""), file=out)
-    print("  speed limits [rad/s]: " + ", ".join(
-        f"{n} {v:.2f}" for n, v in zip(rig.joint_names, backend.limits.v_max)), file=out)
+    print(
+        f"  expected >= {expected:.1f} s"
+        + (f" (+ up to {extra:g} s)" if extra else "")
+        + (f", at most {max_seconds:g} s" if max_seconds else ""),
+        file=out,
+    )
+    print(
+        "  speed limits [rad/s]: "
+        + ", ".join(f"{n} {v:.2f}" for n, v in zip(rig.joint_names, backend.limits.v_max)),
+        file=out,
+    )
     for g in t.grips:
         print(f"  the task starts with the garment's {g.feature} held by {g.effector}", file=out)
     if scene is not None:
-        print("  cloth: the twin's, in lockstep (the session runs at the twin's pace, slower "
-              "than real time)", file=out)
+        print(
+            "  cloth: the twin's, in lockstep (the session runs at the twin's pace, slower "
+            "than real time)",
+            file=out,
+        )
     print("  stop: Enter or space (at this terminal), or Ctrl-C", file=out)
     if not yes and not confirm("switch torque on and start?"):
         print("aborted: nothing moved", file=out)
@@ -165,16 +188,35 @@ def run_session(
     run_dir.mkdir(parents=True, exist_ok=True)
     session_log = SessionLog(run_dir)
     ticklog = Ticks(run_dir / "ticks.jsonl")
-    ticklog.write({"header": {"kind": "hil", "task": t.name, "task_file": str(task_path),
-                              "rig": str(rig.path), "joints": rig.joint_names,
-                              "dt": backend.control_dt, "seed": seed, "hw_config": str(hw_config),
-                              "port": port, "speed_scale": scale,
-                              "q_start": q_start.tolist()}})
+    ticklog.write(
+        {
+            "header": {
+                "kind": "hil",
+                "task": t.name,
+                "task_file": str(task_path),
+                "rig": str(rig.path),
+                "joints": rig.joint_names,
+                "dt": backend.control_dt,
+                "seed": seed,
+                "hw_config": str(hw_config),
+                "port": port,
+                "speed_scale": scale,
+                "q_start": q_start.tolist(),
+            }
+        }
+    )
     summary: dict[str, Any] = {
-        "kind": "hil", "task": t.name, "task_file": str(task_path),
-        "hw_config": str(config.path.resolve()), "calibration": str(config.calibration_path),
-        "calibration_created": config.calibration.created, "port": port,
-        "speed_scale": scale, "first_session": first, "max_seconds": max_seconds}
+        "kind": "hil",
+        "task": t.name,
+        "task_file": str(task_path),
+        "hw_config": str(config.path.resolve()),
+        "calibration": str(config.calibration_path),
+        "calibration_created": config.calibration.created,
+        "port": port,
+        "speed_scale": scale,
+        "first_session": first,
+        "max_seconds": max_seconds,
+    }
     code, result = EXIT_FAULT, None
     with StopKeys(stop_event) as keys:
         recorder = TickRecorder(backend, run_dir / "bus.jsonl", keys)
@@ -185,8 +227,9 @@ def run_session(
                     controller = Controller(ctx, ticklog, realtime=True, on_tick=recorder)
                     result = controller.run(actions, max_seconds)
                 else:
-                    result = _run_lockstep(ctx, scene, actions, ticklog, recorder, max_seconds,
-                                           scale, t, summary)
+                    result = _run_lockstep(
+                        ctx, scene, actions, ticklog, recorder, max_seconds, scale, t, summary
+                    )
             code = _exit_code(result, backend, keys)
         except KeyboardInterrupt:
             code = EXIT_INTERRUPTED
@@ -199,26 +242,46 @@ def run_session(
             ticklog.close()
     report = backend.stop_report
     summary.update(result_json(result) if result is not None else {"completed": False})
-    summary.update(exit_code=code, stop_report=str(report) if report else None,
-                   events=[{"t": e.time, "kind": e.kind, "ids": list(e.ids), "detail": e.detail}
-                           for e in backend.events],
-                   shadow={"checks": shadow.checks, "refusals": shadow.refusals},
-                   keepalive_cycles=backend.keepalive_cycles,
-                   files={"ticks": "ticks.jsonl", "bus": "bus.jsonl", "log": "session.log"})
+    summary.update(
+        exit_code=code,
+        stop_report=str(report) if report else None,
+        events=[
+            {"t": e.time, "kind": e.kind, "ids": list(e.ids), "detail": e.detail}
+            for e in backend.events
+        ],
+        shadow={"checks": shadow.checks, "refusals": shadow.refusals},
+        keepalive_cycles=backend.keepalive_cycles,
+        files={"ticks": "ticks.jsonl", "bus": "bus.jsonl", "log": "session.log"},
+    )
     if code == EXIT_FAULT and summary.get("reason"):
         log.error("session stopped: %s", summary["reason"])
     session_log.close()
     runfolder.write_summary(run_dir, summary)
-    word = {EXIT_OK: "done", EXIT_OPERATOR: "stopped by the operator",
-            EXIT_INTERRUPTED: "interrupted"}.get(code, "STOPPED BY A FAULT")
-    print(f"session {word}" + (f": {summary.get('reason')}" if summary.get("reason") else "")
-          + f" -> {run_dir}", file=out)
+    word = {
+        EXIT_OK: "done",
+        EXIT_OPERATOR: "stopped by the operator",
+        EXIT_INTERRUPTED: "interrupted",
+    }.get(code, "STOPPED BY A FAULT")
+    print(
+        f"session {word}"
+        + (f": {summary.get('reason')}" if summary.get("reason") else "")
+        + f" -> {run_dir}",
+        file=out,
+    )
     return code
 
 
-def _run_lockstep(ctx: ActionContext, scene: Any, actions: list[ActionPrimitive], ticklog: Ticks,
-                  recorder: TickRecorder, max_seconds: float | None, scale: float,
-                  task: tasks.Task, summary: dict[str, Any]) -> RunResult:
+def _run_lockstep(
+    ctx: ActionContext,
+    scene: Any,
+    actions: list[ActionPrimitive],
+    ticklog: Ticks,
+    recorder: TickRecorder,
+    max_seconds: float | None,
+    scale: float,
+    task: tasks.Task,
+    summary: dict[str, Any],
+) -> RunResult:
     """The move to the start in real time, then the task with the twin in lockstep."""
     from robodress.hal.sim import SimBackend  # noqa: PLC0415
 
@@ -244,9 +307,18 @@ def _run_lockstep(ctx: ActionContext, scene: Any, actions: list[ActionPrimitive]
         second = Controller(ctx, ticklog, realtime=False, on_tick=hook).run(actions[1:], rest)
         try:
             m = final_metrics(task, second, observer, ticklog, twin, ctx)
-            summary["twin"] = {k: getattr(m, k) for k in (
-                "success", "failure", "whole_arm_ratio", "upper_arm_ratio", "crossed", "pierced",
-                "peak_contact_force_n")}
+            summary["twin"] = {
+                k: getattr(m, k)
+                for k in (
+                    "success",
+                    "failure",
+                    "whole_arm_ratio",
+                    "upper_arm_ratio",
+                    "crossed",
+                    "pierced",
+                    "peak_contact_force_n",
+                )
+            }
         except RobodressError as exc:
             summary["twin"] = {"error": str(exc)}
         if gaps:  # how far the twin's rig and the servos drifted apart [rad]
@@ -269,9 +341,11 @@ def add_run_arguments(parser: Any) -> None:
     """The options of ``robodress run`` (for the CLI's subparser)."""
     parser.add_argument("--hw", required=True, help="hardware config (hw_config/*.yaml)")
     parser.add_argument("--task", required=True, help="a shipped task's name or a task file")
-    parser.add_argument("--speed-scale", type=float,
-                        help="fraction of the speed limits (default: 0.5 on a rig's first "
-                        "session, else 1)")
+    parser.add_argument(
+        "--speed-scale",
+        type=float,
+        help="fraction of the speed limits (default: 0.5 on a rig's first session, else 1)",
+    )
     parser.add_argument("--yes", action="store_true", help="start without asking")
     parser.add_argument("--max-seconds", type=float, help="end the session after this long")
     parser.add_argument("--port", help="serial port (overrides the config's)")
@@ -282,6 +356,15 @@ def add_run_arguments(parser: Any) -> None:
 
 def main_run(args: Any) -> int:
     """``robodress run``: :func:`run_session` with the options of :func:`add_run_arguments`."""
-    return run_session(args.hw, args.task, args.speed_scale, args.yes, args.max_seconds,
-                       args.port, None, runs_root=Path(args.runs) if args.runs else None,
-                       latency_ms=args.latency_ms, slack_ms=args.slack_ms)
+    return run_session(
+        args.hw,
+        args.task,
+        args.speed_scale,
+        args.yes,
+        args.max_seconds,
+        args.port,
+        None,
+        runs_root=Path(args.runs) if args.runs else None,
+        latency_ms=args.latency_ms,
+        slack_ms=args.slack_ms,
+    )

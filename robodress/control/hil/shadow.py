@@ -23,8 +23,13 @@ class ShadowCheck:
         tolerance: Sphere overlap allowed [m].
     """
 
-    def __init__(self, rig: RigModel, kin: MujocoKinematics, obstacles: ObstacleSpheres,
-                 tolerance: float = SHADOW_TOLERANCE) -> None:
+    def __init__(
+        self,
+        rig: RigModel,
+        kin: MujocoKinematics,
+        obstacles: ObstacleSpheres,
+        tolerance: float = SHADOW_TOLERANCE,
+    ) -> None:
         self.rig, self.kin, self.obstacles, self.tolerance = rig, kin, obstacles, tolerance
         self.refusals = 0
         self.checks = 0
@@ -34,17 +39,25 @@ class ShadowCheck:
         c = self.kin.sphere_centers(q)
         s = self.rig.spheres
         pairs = s.pairs
-        gaps = (np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1)
-                - s.radii[pairs[:, 0]] - s.radii[pairs[:, 1]])
+        gaps = (
+            np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1)
+            - s.radii[pairs[:, 0]]
+            - s.radii[pairs[:, 1]]
+        )
         k = int(np.argmin(gaps)) if len(gaps) else -1
         best = float(gaps[k]) if k >= 0 else np.inf
-        what = f"{self._body(pairs[k, 0])} and {self._body(pairs[k, 1])}" if k >= 0 else ""
+        what = ""
+        if k >= 0:
+            what = f"{self._body(int(pairs[k, 0]))} and {self._body(int(pairs[k, 1]))}"
         if len(self.obstacles.radii):
-            d = (np.linalg.norm(c[:, None] - self.obstacles.centers[None], axis=2)
-                 - s.radii[:, None] - self.obstacles.radii[None])
+            d = (
+                np.linalg.norm(c[:, None] - self.obstacles.centers[None], axis=2)
+                - s.radii[:, None]
+                - self.obstacles.radii[None]
+            )
             i, _ = np.unravel_index(int(np.argmin(d)), d.shape)
             if d.min() < best:
-                best, what = float(d.min()), f"{self._body(i)} and the body"
+                best, what = float(d.min()), f"{self._body(int(i))} and the body"
         return best, what
 
     def _body(self, sphere: int) -> str:
@@ -57,5 +70,6 @@ class ShadowCheck:
         gap, parts = self.clearance(q)
         if gap < -self.tolerance:
             self.refusals += 1
-            raise SafetyError(f"shadow: the {what} puts {parts} {-1e3 * gap:.1f} mm into each "
-                              "other; not sent")
+            raise SafetyError(
+                f"shadow: the {what} puts {parts} {-1e3 * gap:.1f} mm into each other; not sent"
+            )
