@@ -71,14 +71,24 @@ def resolve_joints(
         try:
             joint = rig.joints[rig.joint_index(e.joint)]
         except UnknownNameError:
-            raise ConfigError(path, f"joints[{i}].joint", f"no joint {e.joint!r} in the rig",
-                              rig.joint_names) from None
+            raise ConfigError(
+                path, f"joints[{i}].joint", f"no joint {e.joint!r} in the rig", rig.joint_names
+            ) from None
         direction = e.direction
         if direction is None and previous is not None and e.joint in previous.joints:
             direction = previous.joints[e.joint].direction
         lo, hi = e.limits if e.limits is not None else (joint.lower, joint.upper)
-        out.append(CalJoint(e.joint, joint.index, e.id, control_table(e.model),
-                            direction or 1, float(lo), float(hi)))
+        out.append(
+            CalJoint(
+                e.joint,
+                joint.index,
+                e.id,
+                control_table(e.model),
+                direction or 1,
+                float(lo),
+                float(hi),
+            )
+        )
     return sorted(out, key=lambda j: j.index)
 
 
@@ -90,8 +100,13 @@ def offset_for_pose(raw: int, q: float, direction: int, table: ControlTable) -> 
 
 def angle_of(raw: float, cal: JointCalibration, table: ControlTable) -> float:
     """Joint angle [rad] of encoder position ``raw`` [ticks] under ``cal``."""
-    return cal.direction * (raw - table.zero_ticks - cal.offset) * 2.0 * math.pi / (
-        table.ticks_per_rev)
+    return (
+        cal.direction
+        * (raw - table.zero_ticks - cal.offset)
+        * 2.0
+        * math.pi
+        / (table.ticks_per_rev)
+    )
 
 
 def flipped(cal: JointCalibration, q_home: float, table: ControlTable) -> JointCalibration:
@@ -101,17 +116,22 @@ def flipped(cal: JointCalibration, q_home: float, table: ControlTable) -> JointC
     """
     ticks = cal.direction * q_home * table.ticks_per_rev / (2.0 * math.pi)
     lo, hi = cal.range
-    return JointCalibration(offset=int(round(cal.offset + 2.0 * ticks)), direction=-cal.direction,
-                            range=(2 * q_home - hi, 2 * q_home - lo),
-                            offset_applied=cal.offset_applied)
+    return JointCalibration(
+        offset=int(round(cal.offset + 2.0 * ticks)),
+        direction=-cal.direction,
+        range=(2 * q_home - hi, 2 * q_home - lo),
+        offset_applied=cal.offset_applied,
+    )
 
 
 def where_to_apply(requested: str, offset: int, mode: str) -> tuple[str, str | None]:
     """``host`` or ``servo`` for an offset, with a note when the request cannot be honoured."""
     if requested == "servo" and mode == "position" and abs(offset) > POSITION_MODE_HOMING_LIMIT:
-        return "host", (f"offset {offset} exceeds the +-{POSITION_MODE_HOMING_LIMIT} ticks "
-                        "position mode honours: applied on the host (the joint may then need "
-                        "operating_mode: extended_position)")
+        return "host", (
+            f"offset {offset} exceeds the +-{POSITION_MODE_HOMING_LIMIT} ticks "
+            "position mode honours: applied on the host (the joint may then need "
+            "operating_mode: extended_position)"
+        )
     return requested, None
 
 
@@ -164,12 +184,14 @@ def home(
         if not dry_run:
             if bus.read(j.dxl_id, j.table, Register.OPERATING_MODE) != OPERATING_MODES[mode]:
                 bus.write(j.dxl_id, j.table, Register.OPERATING_MODE, OPERATING_MODES[mode])
-            bus.write(j.dxl_id, j.table, Register.HOMING_OFFSET,
-                      -offset if applied == "servo" else 0)
+            bus.write(
+                j.dxl_id, j.table, Register.HOMING_OFFSET, -offset if applied == "servo" else 0
+            )
             raw, _ = read_raw(bus, j)
         cal = JointCalibration(offset=offset, direction=j.direction, range=(0.0, 0.0))
-        out.append(HomingResult(j.joint, j.dxl_id, raw, offset, applied,
-                                angle_of(raw, cal, j.table), note))
+        out.append(
+            HomingResult(j.joint, j.dxl_id, raw, offset, applied, angle_of(raw, cal, j.table), note)
+        )
     return out
 
 
@@ -182,8 +204,9 @@ class RangeRecorder:
         calibration: Offset and direction of each joint (by name).
     """
 
-    def __init__(self, bus: DynamixelBus, joints: list[CalJoint],
-                 calibration: dict[str, JointCalibration]) -> None:
+    def __init__(
+        self, bus: DynamixelBus, joints: list[CalJoint], calibration: dict[str, JointCalibration]
+    ) -> None:
         self.bus = bus
         self.joints = joints
         self.cal = [calibration[j.joint] for j in joints]
@@ -284,10 +307,18 @@ def step_joint(
         drive = bus.read(i, t, Register.DRIVE_MODE)
         if drive & 0b101:
             bus.write(i, t, Register.DRIVE_MODE, drive & ~0b101)
-        bus.write(i, t, Register.PROFILE_VELOCITY,
-                  int(profile_velocity_units(np.array([speed]), t.velocity_unit)[0]))
-        bus.write(i, t, Register.PROFILE_ACCELERATION, int(profile_acceleration_units(
-            np.array([a_max]), PROFILE_ACCELERATION_UNIT)[0]))
+        bus.write(
+            i,
+            t,
+            Register.PROFILE_VELOCITY,
+            int(profile_velocity_units(np.array([speed]), np.array([t.velocity_unit]))[0]),
+        )
+        bus.write(
+            i,
+            t,
+            Register.PROFILE_ACCELERATION,
+            int(profile_acceleration_units(np.array([a_max]), PROFILE_ACCELERATION_UNIT)[0]),
+        )
         p0 = bus.read(i, t, Register.PRESENT_POSITION)
         raw0 = p0 - bus.read(i, t, Register.HOMING_OFFSET)
         q0 = angle_of(raw0, cal, t)
@@ -307,8 +338,14 @@ def step_joint(
     return DirectionResult(j.joint, i, dq, ticks, p1 - p0)
 
 
-def _settle(bus: DynamixelBus, j: CalJoint, goal: int, timeout: float,
-            clock: Callable[[], float], sleep: Callable[[float], None]) -> int:
+def _settle(
+    bus: DynamixelBus,
+    j: CalJoint,
+    goal: int,
+    timeout: float,
+    clock: Callable[[], float],
+    sleep: Callable[[float], None],
+) -> int:
     """Present Position once it is within 2 ticks of ``goal`` (or at ``timeout`` [s])."""
     end = clock() + timeout
     while True:

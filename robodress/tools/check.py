@@ -117,8 +117,14 @@ def latency_info(port: str) -> dict[str, Any]:
     return {"ftdi": True, "ms": ms, "path": sysfs, "note": note}
 
 
-def check_servo(bus: DynamixelBus, j: ServoJoint | None, dxl_id: int, joint: str,
-                model: str, config: HardwareConfig | None) -> ServoCheck:
+def check_servo(
+    bus: DynamixelBus,
+    j: ServoJoint | None,
+    dxl_id: int,
+    joint: str,
+    model: str,
+    config: HardwareConfig | None,
+) -> ServoCheck:
     """Ping one servo and read what the check needs (nothing is written)."""
     table = control_table(model)
     out = ServoCheck(dxl_id, joint, table.model)
@@ -129,8 +135,9 @@ def check_servo(bus: DynamixelBus, j: ServoJoint | None, dxl_id: int, joint: str
     out.model = info.model or str(info.model_number)
     if info.model_number != table.number:
         return out
-    out.hardware_error = list(decode_hardware_error(
-        bus.read(dxl_id, table, Register.HARDWARE_ERROR_STATUS)))
+    out.hardware_error = list(
+        decode_hardware_error(bus.read(dxl_id, table, Register.HARDWARE_ERROR_STATUS))
+    )
     out.operating_mode = bus.read(dxl_id, table, Register.OPERATING_MODE)
     out.homing_offset = bus.read(dxl_id, table, Register.HOMING_OFFSET)
     if j is not None and config is not None:
@@ -148,8 +155,9 @@ def joint_angle(config: HardwareConfig, j: ServoJoint, ticks: int) -> float:
     return float(config.tick_map().to_rad(t)[k])
 
 
-def measure_cycle(bus: DynamixelBus, config: HardwareConfig, firmware: list[int],
-                  cycles: int) -> dict[str, Any]:
+def measure_cycle(
+    bus: DynamixelBus, config: HardwareConfig, firmware: list[int], cycles: int
+) -> dict[str, Any]:
     """Time the backend's cycle: the state group read and the goal Sync Write [ms]."""
     cfg = config.file
     tables = [j.table for j in config.joints]
@@ -161,7 +169,8 @@ def measure_cycle(bus: DynamixelBus, config: HardwareConfig, firmware: list[int]
         for i in ids:
             bus.write_bytes(i, first, data)
     fast = cfg.fast_sync_read == "on" or (
-        cfg.fast_sync_read == "auto" and min(firmware) >= FAST_SYNC_READ_MIN_FIRMWARE)
+        cfg.fast_sync_read == "auto" and min(firmware) >= FAST_SYNC_READ_MIN_FIRMWARE
+    )
     delays = [bus.read(j.dxl_id, j.table, Register.RETURN_DELAY_TIME) for j in config.joints]
     bus.return_delay_s = max(delays) * RETURN_DELAY_UNIT_S
     reader = bus.group_reader(layout.address, layout.size, ids, fast)
@@ -221,16 +230,22 @@ def run_check(args: argparse.Namespace) -> CheckReport:
     problems: list[str] = []
     file, config = _load(args, problems)
     port = config_port(file, args)
-    baud = flat_bauds(args.baud)[0] if args.baud else file.baud
+    bauds = flat_bauds(args.baud)
+    baud = bauds[0] if bauds else file.baud
     report = CheckReport(str(args.hw), port, baud, problems=problems)
     if config is not None:
         cal = config.calibration
-        report.calibration = {"path": str(config.calibration_path), "exists": True,
-                              "rig": cal.rig, "created": cal.created}
+        report.calibration = {
+            "path": str(config.calibration_path),
+            "exists": True,
+            "rig": cal.rig,
+            "created": cal.created,
+        }
     report.latency = latency_info(port)
     if report.latency["ftdi"] and report.latency["ms"] > 1:
-        report.warnings.append(f"FTDI latency timer {report.latency['ms']:g} ms: "
-                               f"{report.latency['note']}")
+        report.warnings.append(
+            f"FTDI latency timer {report.latency['ms']:g} ms: {report.latency['note']}"
+        )
     bus = open_bus(args, port, baud)
     try:
         joints = {j.dxl_id: j for j in config.joints} if config is not None else {}
@@ -244,11 +259,13 @@ def run_check(args: argparse.Namespace) -> CheckReport:
         if other_mode:
             report.warnings.append(
                 f"servos {other_mode} are in another operating mode; a session sets "
-                f"{file.operating_mode} ({mode}) at connect")
+                f"{file.operating_mode} ({mode}) at connect"
+            )
         if config is not None and len(answered) == len(report.servos):
             try:
-                report.cycle = measure_cycle(bus, config, [s.firmware for s in answered],
-                                             args.cycles)
+                report.cycle = measure_cycle(
+                    bus, config, [s.firmware or 0 for s in answered], args.cycles
+                )
             except BusError as exc:
                 report.problems.append(f"the cycle could not be timed: {exc}")
             c = report.cycle
@@ -256,7 +273,8 @@ def run_check(args: argparse.Namespace) -> CheckReport:
                 report.problems.append(
                     f"a cycle takes {c['cycle_ms']:.2f} ms ({c['failed_reads']} failed reads): "
                     f"{c['achievable_hz']:.0f} Hz achievable, {c['control_rate_hz']:g} Hz "
-                    "configured")
+                    "configured"
+                )
     finally:
         bus.close()
     return report
@@ -271,38 +289,49 @@ def _judge(s: ServoCheck, j: ServoJoint | None, report: CheckReport) -> None:
         report.problems.append(f"{who} is a {s.model}; the config says {s.expected_model}")
         return
     if s.hardware_error:
-        report.problems.append(f"{who} has a hardware error: {', '.join(s.hardware_error)} "
-                               "(power-cycle or reboot it)")
+        report.problems.append(
+            f"{who} has a hardware error: {', '.join(s.hardware_error)} (power-cycle or reboot it)"
+        )
     if j is None:
         return
     if j.offset_applied == "servo" and s.homing_offset != j.homing_offset:
-        report.warnings.append(f"{who}: Homing Offset {s.homing_offset}, the calibration says "
-                               f"{j.homing_offset} (written at connect; was the servo swapped?)")
+        report.warnings.append(
+            f"{who}: Homing Offset {s.homing_offset}, the calibration says "
+            f"{j.homing_offset} (written at connect; was the servo swapped?)"
+        )
     lo, hi = j.q_min, j.q_max
     if s.q is not None and not lo - RANGE_TOLERANCE <= s.q <= hi + RANGE_TOLERANCE:
         report.problems.append(
             f"{who} reads {s.q:.3f} rad, outside its limits [{lo:.3f}, {hi:.3f}]: "
-            "move it into range by hand, or recalibrate (swapped servo, re-mounted horn?)")
+            "move it into range by hand, or recalibrate (swapped servo, re-mounted horn?)"
+        )
 
 
 def print_report(r: CheckReport) -> None:
     print(f"config {r.config}: port {r.port} at {r.baud} baud")
     if r.calibration:
-        print(f"  calibration {r.calibration['path']} (rig {r.calibration['rig']}, "
-              f"created {r.calibration['created']})")
+        print(
+            f"  calibration {r.calibration['path']} (rig {r.calibration['rig']}, "
+            f"created {r.calibration['created']})"
+        )
     for s in r.servos:
         state = "no answer" if not s.answered else f"{s.model} fw {s.firmware}"
         q = "" if s.q is None else f"  q {s.q:+.3f} rad"
         print(f"  id {s.id:3d} {s.joint:<18} {state:<22}{q}")
     lat = r.latency
-    print(f"  latency timer: {lat['ms']:g} ms ({lat['note']})" if lat["ftdi"]
-          else f"  latency timer: {lat['note']}")
+    print(
+        f"  latency timer: {lat['ms']:g} ms ({lat['note']})"
+        if lat["ftdi"]
+        else f"  latency timer: {lat['note']}"
+    )
     if r.cycle:
         c = r.cycle
-        print(f"  cycle: read {c['read_ms_median']:.2f} ms median / {c['read_ms_p95']:.2f} ms p95"
-              f" ({c['state_read']}, {'fast ' if c['fast_sync_read'] else ''}sync read), write "
-              f"{c['write_ms']:.2f} ms -> {c['achievable_hz']:.0f} Hz achievable "
-              f"({c['control_rate_hz']:g} Hz configured)")
+        print(
+            f"  cycle: read {c['read_ms_median']:.2f} ms median / {c['read_ms_p95']:.2f} ms p95"
+            f" ({c['state_read']}, {'fast ' if c['fast_sync_read'] else ''}sync read), write "
+            f"{c['write_ms']:.2f} ms -> {c['achievable_hz']:.0f} Hz achievable "
+            f"({c['control_rate_hz']:g} Hz configured)"
+        )
     for w in r.warnings:
         print(f"  warning: {w}")
     for p in r.problems:

@@ -88,8 +88,13 @@ class ScanReport:
 
 
 def _servo_json(s: PingInfo) -> dict[str, Any]:
-    return {"id": s.dxl_id, "model": s.model, "model_number": s.model_number,
-            "firmware": s.firmware, "baud": s.baud}
+    return {
+        "id": s.dxl_id,
+        "model": s.model,
+        "model_number": s.model_number,
+        "firmware": s.firmware,
+        "baud": s.baud,
+    }
 
 
 def ping_result(bus: DynamixelBus, dxl_id: int) -> int:
@@ -145,14 +150,24 @@ def compare_with_config(report: ScanReport, config: HwConfigFile) -> None:
             continue
         at_baud = [s for s in hits if s.baud == config.baud]
         if not at_baud:
-            report.wrong_baud.append({"id": e.id, "joint": e.joint,
-                                      "found": sorted(s.baud for s in hits),
-                                      "expected": config.baud})
+            report.wrong_baud.append(
+                {
+                    "id": e.id,
+                    "joint": e.joint,
+                    "found": sorted(s.baud for s in hits),
+                    "expected": config.baud,
+                }
+            )
         s = (at_baud or hits)[0]
         if s.model_number != expected.number:
-            report.wrong_model.append({"id": e.id, "joint": e.joint,
-                                       "found": s.model or s.model_number,
-                                       "expected": expected.model})
+            report.wrong_model.append(
+                {
+                    "id": e.id,
+                    "joint": e.joint,
+                    "found": s.model or s.model_number,
+                    "expected": expected.model,
+                }
+            )
     report.extra = [s for s in report.servos if s.dxl_id not in wanted]
 
 
@@ -193,22 +208,38 @@ def run_scan(args: argparse.Namespace) -> ScanReport:
 
 
 def print_report(report: ScanReport) -> None:
-    print(f"port {report.port}, bauds {', '.join(str(b) for b in report.bauds)} "
-          f"({report.seconds:.2f} s)")
+    print(
+        f"port {report.port}, bauds {', '.join(str(b) for b in report.bauds)} "
+        f"({report.seconds:.2f} s)"
+    )
     if not report.servos:
         print("no servo answered: check power, wiring and the port")
     for s in report.servos:
-        print(f"  id {s.dxl_id:3d}  {s.model or s.model_number!s:<12} firmware {s.firmware:3d}"
-              f"  at {s.baud} baud")
-    notes = [(f"duplicate id {i}: two servos answer to it" if any(g[0] == i for g in report.garbled)
-              else f"id {i} is used at several bauds") for i in report.duplicates]
+        print(
+            f"  id {s.dxl_id:3d}  {s.model or s.model_number!s:<12} firmware {s.firmware:3d}"
+            f"  at {s.baud} baud"
+        )
+    notes = [
+        (
+            f"duplicate id {i}: two servos answer to it"
+            if any(g[0] == i for g in report.garbled)
+            else f"id {i} is used at several bauds"
+        )
+        for i in report.duplicates
+    ]
     notes += [f"missing: id {m['id']} ({m['joint']}, {m['model']})" for m in report.missing]
-    notes += [f"extra: id {s.dxl_id} ({s.model}) at {s.baud} baud is not in the config"
-              for s in report.extra]
-    notes += [f"wrong baud: id {w['id']} ({w['joint']}) at {w['found']}, config says "
-              f"{w['expected']}" for w in report.wrong_baud]
-    notes += [f"wrong model: id {w['id']} ({w['joint']}) is a {w['found']}, config says "
-              f"{w['expected']}" for w in report.wrong_model]
+    notes += [
+        f"extra: id {s.dxl_id} ({s.model}) at {s.baud} baud is not in the config"
+        for s in report.extra
+    ]
+    notes += [
+        f"wrong baud: id {w['id']} ({w['joint']}) at {w['found']}, config says {w['expected']}"
+        for w in report.wrong_baud
+    ]
+    notes += [
+        f"wrong model: id {w['id']} ({w['joint']}) is a {w['found']}, config says {w['expected']}"
+        for w in report.wrong_model
+    ]
     for n in notes:
         print(f"  ! {n}")
     if report.compared and report.ok:
@@ -220,11 +251,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="robodress-scan",
         description="Find Dynamixel servos on a port across baud rates.",
     )
-    add_bus_arguments(parser, baud_help="line speeds to try [bit/s] (repeatable or a list; "
-                      f"default {', '.join(str(b) for b in DEFAULT_BAUDS)})")
+    add_bus_arguments(
+        parser,
+        baud_help="line speeds to try [bit/s] (repeatable or a list; "
+        f"default {', '.join(str(b) for b in DEFAULT_BAUDS)})",
+    )
     parser.add_argument("--max-id", type=int, default=252, help="highest id to wait for")
-    parser.add_argument("--no-verify", action="store_true",
-                        help="skip the per-servo ping that catches shared ids")
+    parser.add_argument(
+        "--no-verify", action="store_true", help="skip the per-servo ping that catches shared ids"
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     return parser
 

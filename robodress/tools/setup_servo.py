@@ -44,8 +44,10 @@ def find_servo(bus: DynamixelBus, bauds: list[int], dxl_id: int | None, max_id: 
         return info
     found, garbled = scan_bus(bus, bauds, max_id, verify=1)
     if garbled:
-        raise HardwareError(f"garbled replies from ids {sorted({i for i, _ in garbled})}: "
-                            "two servos share an id; connect the servo alone")
+        raise HardwareError(
+            f"garbled replies from ids {sorted({i for i, _ in garbled})}: "
+            "two servos share an id; connect the servo alone"
+        )
     if dxl_id is not None:
         found = [f for f in found if f.dxl_id == dxl_id]
     if not found:
@@ -53,13 +55,16 @@ def find_servo(bus: DynamixelBus, bauds: list[int], dxl_id: int | None, max_id: 
         raise HardwareError(f"no servo answers at {where} at {bauds} baud: check power and wiring")
     if len(found) > 1:
         listed = ", ".join(f"id {f.dxl_id} at {f.baud}" for f in found)
-        raise HardwareError(f"{len(found)} servos answer ({listed}): connect the one to set up "
-                            "alone, or name it with --id and one --baud")
+        raise HardwareError(
+            f"{len(found)} servos answer ({listed}): connect the one to set up "
+            "alone, or name it with --id and one --baud"
+        )
     return found[0]
 
 
-def apply_setup(bus: DynamixelBus, servo: PingInfo, new_id: int | None,
-                new_baud: int | None) -> PingInfo:
+def apply_setup(
+    bus: DynamixelBus, servo: PingInfo, new_id: int | None, new_baud: int | None
+) -> PingInfo:
     """Write the new id, then the new baud (torque off first); returns the servo's new ping.
 
     Raises:
@@ -92,23 +97,36 @@ def run_setup(args: argparse.Namespace) -> int:
     if args.new_id is not None and not 0 <= args.new_id <= 252:
         raise ConfigError(None, "new-id", f"an id is 0..252, got {args.new_id}")
     if args.new_baud is not None and args.new_baud not in BAUD_RATES.values():
-        raise ConfigError(None, "new-baud", f"a servo cannot run at {args.new_baud} baud",
-                          [str(b) for b in BAUD_RATES.values()])
+        raise ConfigError(
+            None,
+            "new-baud",
+            f"a servo cannot run at {args.new_baud} baud",
+            [str(b) for b in BAUD_RATES.values()],
+        )
     bauds = flat_bauds(args.baud) or list(DEFAULT_BAUDS)
     bus = open_bus(args, args.port, bauds[0])
     try:
         servo = find_servo(bus, bauds, args.id, args.max_id)
         target_id = servo.dxl_id if args.new_id is None else args.new_id
         target_baud = servo.baud if args.new_baud is None else args.new_baud
-        plan = (f"servo id {servo.dxl_id} ({servo.model}, firmware {servo.firmware}) at "
-                f"{servo.baud} baud -> id {target_id} at {target_baud} baud")
+        plan = (
+            f"servo id {servo.dxl_id} ({servo.model}, firmware {servo.firmware}) at "
+            f"{servo.baud} baud -> id {target_id} at {target_baud} baud"
+        )
         changes = (target_id, target_baud) != (servo.dxl_id, servo.baud)
-        out: dict[str, Any] = {"found": _json(servo), "target": {"id": target_id,
-                                                                "baud": target_baud},
-                               "written": False, "dry_run": args.dry_run}
+        out: dict[str, Any] = {
+            "found": _json(servo),
+            "target": {"id": target_id, "baud": target_baud},
+            "written": False,
+            "dry_run": args.dry_run,
+        }
         if not args.json:
-            print(plan if changes else f"servo id {servo.dxl_id} ({servo.model}) at "
-                  f"{servo.baud} baud: nothing to change")
+            print(
+                plan
+                if changes
+                else f"servo id {servo.dxl_id} ({servo.model}) at "
+                f"{servo.baud} baud: nothing to change"
+            )
         if not changes or args.dry_run:
             if args.dry_run and changes and not args.json:
                 print("dry run: nothing written")
@@ -134,8 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="robodress-setup-servo",
         description="Set the id and baud rate of one Dynamixel servo connected alone.",
     )
-    add_bus_arguments(parser, hw=False, baud_help="the servo's present baud rate(s) to try "
-                      "(default: the common ones)")
+    add_bus_arguments(
+        parser,
+        hw=False,
+        baud_help="the servo's present baud rate(s) to try (default: the common ones)",
+    )
     parser.add_argument("--id", type=int, help="the servo's present id (default: find it)")
     parser.add_argument("--new-id", type=int, help="id to give it (0-252)")
     parser.add_argument("--new-baud", type=int, help="baud rate to give it [bit/s]")

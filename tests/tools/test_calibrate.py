@@ -27,8 +27,11 @@ def posed_rig(ref_config, q, offsets, stale_homing=0):
     specs = []
     for j in ref_config.joints:
         t = j.table
-        raw = t.zero_ticks + offsets[j.joint] + round(j.direction * q[j.index]
-                                                      * t.ticks_per_rev / (2 * math.pi))
+        raw = (
+            t.zero_ticks
+            + offsets[j.joint]
+            + round(j.direction * q[j.index] * t.ticks_per_rev / (2 * math.pi))
+        )
         specs.append(ServoSpec(j.dxl_id, t.model, raw, 3, 48, stale_homing))
     return Emulator(specs, mode="thread")
 
@@ -62,12 +65,14 @@ def test_position_mode_keeps_large_offsets_on_the_host(tmp_path, rig, ref_config
     offsets = {j.joint: 0 for j in ref_config.joints} | {"r_elbow": 1500, "r_wrist_pitch": -300}
     with posed_rig(ref_config, rig.home, offsets) as emu:
         hw = config_copy(tmp_path, emu.port, operating_mode="position")
-        rc = main(["--hw", str(hw), "--step", "homing", "--offsets", "servo", "--yes", "--json",
-                   *FAST])
+        rc = main(
+            ["--hw", str(hw), "--step", "homing", "--offsets", "servo", "--yes", "--json", *FAST]
+        )
         out = last_json(capsys)
         assert rc == 1 and len(out["problems"]) == 1
-        assert out["problems"][0].endswith("(set operating_mode: extended_position in the "
-                                           "hw_config)")
+        assert out["problems"][0].endswith(
+            "(set operating_mode: extended_position in the hw_config)"
+        )
         assert out["joints"]["r_elbow"]["offset_applied"] == "host"
         assert out["joints"]["r_wrist_pitch"]["offset_applied"] == "servo"
         assert any("r_elbow: offset 1500 exceeds" in w for w in out["warnings"])
@@ -80,8 +85,10 @@ def test_dry_run_writes_nothing(tmp_path, rig, ref_config, capsys):
         hw = config_copy(tmp_path, emu.port)
         cal_path = tmp_path / "calibration" / "reference_rig.yaml"
         before = cal_path.read_text()
-        assert main(["--hw", str(hw), "--dry-run", "--yes", "--json", "--range-seconds", "0.1",
-                     *FAST]) == 1  # the ranges of a rig that did not move are too short
+        assert (
+            main(["--hw", str(hw), "--dry-run", "--yes", "--json", "--range-seconds", "0.1", *FAST])
+            == 1
+        )  # the ranges of a rig that did not move are too short
         out = last_json(capsys)
         assert out["joints"]["l_shoulder_yaw"]["offset"] == 40 and not out["written"]
         assert any("skipped in a dry run" in w for w in out["warnings"])
@@ -112,8 +119,9 @@ def test_ranges_recorded_while_moved_by_hand(hw, rig, rig_bus, ref_config, capsy
     lo = rig.q_min - 0.03
     hi = rig.q_max + 0.04
     th = hand(rig_bus, ref_config, [rig.home, lo, hi, rig.home])
-    rc = main(["--hw", str(hw), "--step", "range", "--range-seconds", "0.6", "--yes", "--json",
-               *FAST])
+    rc = main(
+        ["--hw", str(hw), "--step", "range", "--range-seconds", "0.6", "--yes", "--json", *FAST]
+    )
     th.join()
     out = last_json(capsys)
     assert rc == 0, out["problems"]
@@ -132,16 +140,32 @@ def test_a_short_range_is_reported(hw, rig, rig_bus, ref_config, capsys):
     th.join()
     out = last_json(capsys)
     assert rc == 1
-    assert any(w.startswith("r_elbow: the recorded range stops 0.000 rad short of the lower and "
-                            "1.400") for w in out["warnings"])
+    assert any(
+        w.startswith("r_elbow: the recorded range stops 0.000 rad short of the lower and 1.400")
+        for w in out["warnings"]
+    )
     assert "joints[10].limits" in out["problems"][0]
 
 
 def test_direction_check_follows_and_a_no_flips(hw, rig, rig_bus, monkeypatch, capsys):
     answers = iter(["y", "y", "n"])  # start; l_clamp moved right; r_elbow the wrong way
     monkeypatch.setattr("builtins.input", lambda _prompt="": next(answers, "y"))
-    rc = main(["--hw", str(hw), "--step", "direction", "--joints", "r_elbow,l_clamp",
-               "--direction-step", "0.05", "--direction-speed", "1.5", "--json", *FAST])
+    rc = main(
+        [
+            "--hw",
+            str(hw),
+            "--step",
+            "direction",
+            "--joints",
+            "r_elbow,l_clamp",
+            "--direction-step",
+            "0.05",
+            "--direction-speed",
+            "1.5",
+            "--json",
+            *FAST,
+        ]
+    )
     out = last_json(capsys)
     assert rc == 0, out["problems"]
     by = {d["joint"]: d for d in out["direction"]}

@@ -55,8 +55,10 @@ def test_wrong_model_and_lost_servo_offset(hw, rig_bus, capsys):
     capsys.readouterr()
     assert main(["--hw", str(hw), "--json", *FAST]) == 0
     out = last_json(capsys)
-    assert any("servo 7 (l_clamp): Homing Offset 0, the calibration says -150" in w
-               for w in out["warnings"])
+    assert any(
+        "servo 7 (l_clamp): Homing Offset 0, the calibration says -150" in w
+        for w in out["warnings"]
+    )
 
 
 def test_missing_calibration_is_a_problem_not_a_crash(hw, capsys):

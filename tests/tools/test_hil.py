@@ -68,8 +68,7 @@ def test_a_short_session_runs_to_the_end(session, rig, capsys):
     bus = [json.loads(x) for x in (run_dir / "bus.jsonl").read_text().splitlines()]
     assert len(bus) == s["ticks"] and all(b["hardware_error"] == [] for b in bus)
     config = load_hw_config(hw, rig)
-    q_end = config.tick_map().to_rad(np.array([emu.get(i, "Present Position")
-                                               for i in config.ids]))
+    q_end = config.tick_map().to_rad(np.array([emu.get(i, "Present Position") for i in config.ids]))
     start = load_task(task).poses["start"]
     for name, value in start.items():
         if name != "l_clamp":
@@ -113,8 +112,9 @@ def test_the_stop_key_ends_in_a_safe_stop(session):
     emu, hw, task, runs = session
     stop = threading.Event()
     threading.Timer(0.8, stop.set).start()
-    code = hil.run_session(hw, task, 1.0, True, None, None, None, runs_root=runs,
-                           stop_event=stop, **BUS)
+    code = hil.run_session(
+        hw, task, 1.0, True, None, None, None, runs_root=runs, stop_event=stop, **BUS
+    )
     assert code == hil.EXIT_OPERATOR
     s, _ = summary_of(runs)
     assert s["failure"] == "safety stop" and s["reason"] == "stopped by the operator"
@@ -124,14 +124,19 @@ def test_the_stop_key_ends_in_a_safe_stop(session):
 def test_refusals_before_anything_moves(session, tmp_path):
     emu, hw, task, runs = session
     with pytest.raises(ConfigError, match="(approach|align) needs a cloth observation"):
-        hil.run_session(hw, "sleeve", 1.0, True, None, None, None, runs_root=runs, twin=False,
-                        **BUS)
+        hil.run_session(
+            hw, "sleeve", 1.0, True, None, None, None, runs_root=runs, twin=False, **BUS
+        )
     camera = tmp_path / "camera.yaml"
     camera.write_text(SHORT_TASK + "cloth_source: camera\n")
     with pytest.raises(ConfigError, match="needs the perception layer"):
         hil.run_session(hw, camera, 1.0, True, None, None, None, runs_root=runs, **BUS)
-    assert hil.run_session(hw, task, 1.0, False, None, None, None, runs_root=runs,
-                           confirm=lambda _q: False, **BUS) == hil.EXIT_OPERATOR
+    assert (
+        hil.run_session(
+            hw, task, 1.0, False, None, None, None, runs_root=runs, confirm=lambda _q: False, **BUS
+        )
+        == hil.EXIT_OPERATOR
+    )
     emu.silence(16)
     with pytest.raises(HardwareError, match=r"servo 16 \(r_wrist_roll\) does not answer"):
         hil.run_session(hw, task, 1.0, True, None, None, None, runs_root=runs, **BUS)
@@ -168,8 +173,9 @@ def test_the_shadow_refuses_a_colliding_pose_and_holds_the_last_one(rig, ref_con
         hw = config_copy(tmp_path, emu.port)
         config = load_hw_config(hw, rig)
         bus = DynamixelBus(emu.port, config.file.baud, **BUS)
-        be = hil.HilBackend(rig, config, hil.ShadowCheck(rig, kin, ObstacleSpheres.empty()),
-                            bus=bus)
+        be = hil.HilBackend(
+            rig, config, hil.ShadowCheck(rig, kin, ObstacleSpheres.empty()), bus=bus
+        )
         with be, pytest.raises(SafetyError, match="mm into each other"):
             for _ in range(400):
                 be.send_positions(bad)
@@ -193,9 +199,13 @@ def test_the_keep_alive_feeds_the_watchdog_while_the_controller_computes(session
     config = load_hw_config(hw, rig)
     for keepalive in (True, False):
         bus = DynamixelBus(emu.port, config.file.baud, **BUS)
-        be = hil.HilBackend(rig, config, hil.ShadowCheck(rig, MujocoKinematics(rig),
-                                                         ObstacleSpheres.empty()),
-                            bus=bus, keepalive=keepalive)
+        be = hil.HilBackend(
+            rig,
+            config,
+            hil.ShadowCheck(rig, MujocoKinematics(rig), ObstacleSpheres.empty()),
+            bus=bus,
+            keepalive=keepalive,
+        )
         with be:
             be.wait_for_tick()
             time.sleep(0.35)  # a long plan: 3.5 watchdog periods without a tick
@@ -218,7 +228,8 @@ def test_the_sleeve_task_runs_to_the_end_with_the_twin_in_lockstep(session, caps
     assert code == 0, s["reason"]
     kinds = [a.type for a in load_task("sleeve").actions]
     assert [a["label"] for a in s["actions"]] == ["0:to_start"] + [
-        f"{i}:{k}" for i, k in enumerate(kinds)]
+        f"{i}:{k}" for i, k in enumerate(kinds)
+    ]
     assert all(a["status"] == "done" for a in s["actions"])
     twin = s["twin"]
     assert {"success", "whole_arm_ratio", "crossed", "pierced", "pose_gap_max"} <= set(twin)

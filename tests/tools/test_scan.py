@@ -38,20 +38,42 @@ def test_json_lists_exactly_the_emulated_servos_at_their_baud(rig_bus, hw, ref_c
 
 
 def test_mixed_bauds_and_a_config_mismatch(tmp_path, capsys):
-    specs = [ServoSpec(1, "XM540-W270", baud_code=1), ServoSpec(2, "XM430-W350", baud_code=3),
-             ServoSpec(9, "XL430-W250", baud_code=6), ServoSpec(3, "XM540-W270", baud_code=3)]
+    specs = [
+        ServoSpec(1, "XM540-W270", baud_code=1),
+        ServoSpec(2, "XM430-W350", baud_code=3),
+        ServoSpec(9, "XL430-W250", baud_code=6),
+        ServoSpec(3, "XM540-W270", baud_code=3),
+    ]
     with Emulator(specs, mode="thread") as emu:
         hw = config_copy(tmp_path, emu.port)
-        rc = main(["--hw", str(hw), "--baud", "57600,1000000", "--baud", "4000000",
-                   "--max-id", "12", "--json", *FAST])
+        rc = main(
+            [
+                "--hw",
+                str(hw),
+                "--baud",
+                "57600,1000000",
+                "--baud",
+                "4000000",
+                "--max-id",
+                "12",
+                "--json",
+                *FAST,
+            ]
+        )
     out = last_json(capsys)
     assert rc == 1 and not out["ok"]
     assert sorted((s["id"], s["baud"]) for s in out["servos"]) == [
-        (1, 57600), (2, 1000000), (3, 1000000), (9, 4000000)]
+        (1, 57600),
+        (2, 1000000),
+        (3, 1000000),
+        (9, 4000000),
+    ]
     assert [w["id"] for w in out["wrong_baud"]] == [1]
     assert out["wrong_baud"][0]["found"] == [57600]
     assert {(w["id"], w["found"], w["expected"]) for w in out["wrong_model"]} == {
-        (2, "XM430-W350", "XM540-W270"), (3, "XM540-W270", "XM430-W350")}
+        (2, "XM430-W350", "XM540-W270"),
+        (3, "XM540-W270", "XM430-W350"),
+    }
     assert [s["id"] for s in out["extra"]] == [9]
     assert sorted(m["id"] for m in out["missing"]) == [4, 5, 6, 7, 11, 12, 13, 14, 15, 16]
 
@@ -69,8 +91,9 @@ def test_garbled_replies_are_flagged_as_a_shared_id(rig_bus, hw, ref_config, cap
 
 
 def test_duplicates_across_bauds_and_human_output(rig_bus, capsys):
-    report = ScanReport("p", [57600, 1_000_000], [PingInfo(4, 1020, 48, 57600),
-                                                  PingInfo(4, 1020, 48, 1_000_000)])
+    report = ScanReport(
+        "p", [57600, 1_000_000], [PingInfo(4, 1020, 48, 57600), PingInfo(4, 1020, 48, 1_000_000)]
+    )
     assert _duplicates(report.servos, []) == [4]
     assert main(["--port", rig_bus.port, "--baud", "1000000", "--max-id", "8", *FAST]) == 0
     text = capsys.readouterr().out

@@ -18,8 +18,19 @@ ARGS = ["--baud", "57600,1000000", "--max-id", "4", *FAST]
 
 def test_sets_id_and_baud_with_yes(capsys):
     with new_servo() as emu:
-        rc = main(["--port", emu.port, *ARGS, "--new-id", "14", "--new-baud", "1000000",
-                   "--yes", "--json"])
+        rc = main(
+            [
+                "--port",
+                emu.port,
+                *ARGS,
+                "--new-id",
+                "14",
+                "--new-baud",
+                "1000000",
+                "--yes",
+                "--json",
+            ]
+        )
         out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         assert rc == 0 and out["written"]
         assert out["found"] == {"id": 1, "model": "XM430-W350", "firmware": 48, "baud": 57600}
@@ -48,10 +59,40 @@ def test_refuses_when_not_alone_or_the_id_is_taken(capsys):
     with Emulator(specs, mode="thread") as emu:
         assert main(["--port", emu.port, *ARGS, "--new-id", "3", "--yes"]) == 1
         assert "2 servos answer" in capsys.readouterr().err
-        assert main(["--port", emu.port, "--baud", "57600", "--id", "1", "--new-id", "2",
-                     "--yes", *FAST]) == 1
+        assert (
+            main(
+                [
+                    "--port",
+                    emu.port,
+                    "--baud",
+                    "57600",
+                    "--id",
+                    "1",
+                    "--new-id",
+                    "2",
+                    "--yes",
+                    *FAST,
+                ]
+            )
+            == 1
+        )
         assert "already taken" in capsys.readouterr().err
-        assert main(["--port", emu.port, "--baud", "57600", "--id", "1", "--new-id", "9",
-                     "--yes", *FAST]) == 0
+        assert (
+            main(
+                [
+                    "--port",
+                    emu.port,
+                    "--baud",
+                    "57600",
+                    "--id",
+                    "1",
+                    "--new-id",
+                    "9",
+                    "--yes",
+                    *FAST,
+                ]
+            )
+            == 0
+        )
         assert emu.ids() == [2, 9]
     assert main(["--port", "/dev/null", "--new-baud", "12345"]) == 2
