@@ -3,9 +3,8 @@
 A (Fast) Sync Read of the state block from every servo; the servos whose data
 is missing are read again while the tick leaves time. A reply whose Realtime
 Tick lags the host clock by half a period or more is a late answer to an earlier
-read and is dropped. When the chain is cut (a prefix answered) or every reply is
-lost twice, the first missing servo is pinged once to tell a lost reply from a
-servo that stopped answering.
+read and is dropped. After a failed attempt the first missing servo is pinged
+once, to tell a lost reply from a servo that stopped answering.
 """
 
 from __future__ import annotations
@@ -80,7 +79,7 @@ class StateReader:
         probed: set[int] = set()
         reader = self._reader(tuple(self.ids))
         pending = list(self.ids)
-        for attempt in range(self.retries + 1):
+        for _attempt in range(self.retries + 1):
             t0 = self.clock()
             self.bus.group_read(reader)
             for i, data in reader.received.items():
@@ -90,16 +89,14 @@ class StateReader:
             pending = [i for i in self.ids if i not in values]
             if not pending:
                 break
-            # A servo that stops answering cuts the chain there; a lost reply loses it all.
-            cut = len(pending) < len(reader.ids) or attempt > 0
-            if probe and cut and pending[0] not in probed:
+            # A servo that stops answering cuts the chain there: ping the first one missing
+            # (a lost reply costs one quick ping; a silent servo is named this cycle).
+            if probe and pending[0] not in probed:
                 probed.add(pending[0])
                 unresponsive += self._probe(pending[0])
             reader = self._reader(tuple(pending))
             if self.clock() + 1e-3 * reader.timeout_ms > deadline:
                 break
-        if probe and pending and not probed:  # every reply lost: is the first servo there?
-            unresponsive += self._probe(pending[0])
         newly = tuple(i for i in unresponsive if i not in self._silent)
         self._silent.update(unresponsive)
         for i, v in values.items():
