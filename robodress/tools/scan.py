@@ -196,7 +196,7 @@ def run_scan(args: argparse.Namespace) -> ScanReport:
             missing_ids = [e.id for e in config.joints if e.id not in {s.dxl_id for s in servos}]
             bus.set_line_speed(config.baud)
             for dxl_id in missing_ids:  # a garbled answer hints at two servos on one id
-                if ping_result(bus, dxl_id) == COMM_RX_CORRUPT:
+                if any(ping_result(bus, dxl_id) == COMM_RX_CORRUPT for _ in range(3)):
                     report.garbled.append((dxl_id, config.baud))
     finally:
         bus.close()

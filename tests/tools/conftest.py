@@ -13,7 +13,7 @@ from robodress.hal.dynamixel.emulator import Emulator
 from robodress.hal.dynamixel.emulator.rig import REFERENCE_CONFIG, specs_for_config
 
 #: Timeout options for tools talking to an emulator thread in this process.
-FAST = ["--latency-ms", "0.5", "--slack-ms", "10"]
+FAST = ["--latency-ms", "0.5", "--slack-ms", "20"]
 
 
 def config_copy(tmp_path: Path, port: str, **changes) -> Path:

@@ -98,31 +98,41 @@ def test_dry_run_writes_nothing(tmp_path, rig, ref_config, capsys):
         assert emu.get(7, "Homing Offset") == 9
 
 
-def hand(emu, config, poses, pause=0.08):
-    """Move the joints "by hand": set each servo's encoder to each pose [rad] in turn."""
-    tm = config.tick_map()
-    registers = {j.dxl_id: emu.get(j.dxl_id, "Homing Offset") for j in config.joints}
+class Hand:
+    """Moves the joints "by hand": sets each servo's encoder to each pose [rad] in turn, over
+    and over, until stopped (so a recording that starts late still sees every pose)."""
 
-    def run():
-        for q in poses:
-            for j, ticks in zip(config.joints, tm.to_ticks(q)):
-                encoder = int(ticks) - j.homing_offset
-                emu.force(j.dxl_id, "Present Position", encoder + registers[j.dxl_id])
-            time.sleep(pause)
+    def __init__(self, emu, config, poses, pause=0.03):
+        self.emu, self.config, self.poses, self.pause = emu, config, poses, pause
+        self.registers = {j.dxl_id: emu.get(j.dxl_id, "Homing Offset") for j in config.joints}
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run)
 
-    th = threading.Thread(target=run)
-    th.start()
-    return th
+    def run(self):
+        tm = self.config.tick_map()
+        while not self.stop.is_set():
+            for q in self.poses:
+                for j, ticks in zip(self.config.joints, tm.to_ticks(q)):
+                    encoder = int(ticks) - j.homing_offset
+                    self.emu.force(j.dxl_id, "Present Position", encoder + self.registers[j.dxl_id])
+                time.sleep(self.pause)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join()
 
 
 def test_ranges_recorded_while_moved_by_hand(hw, rig, rig_bus, ref_config, capsys):
     lo = rig.q_min - 0.03
     hi = rig.q_max + 0.04
-    th = hand(rig_bus, ref_config, [rig.home, lo, hi, rig.home])
-    rc = main(
-        ["--hw", str(hw), "--step", "range", "--range-seconds", "0.6", "--yes", "--json", *FAST]
-    )
-    th.join()
+    with Hand(rig_bus, ref_config, [rig.home, lo, hi]):
+        rc = main(
+            ["--hw", str(hw), "--step", "range", "--range-seconds", "0.6", "--yes", "--json", *FAST]
+        )
     out = last_json(capsys)
     assert rc == 0, out["problems"]
     cal = read_calibration(hw.parent / "calibration" / "reference_rig.yaml")
@@ -135,9 +145,8 @@ def test_ranges_recorded_while_moved_by_hand(hw, rig, rig_bus, ref_config, capsy
 def test_a_short_range_is_reported(hw, rig, rig_bus, ref_config, capsys):
     partial = rig.q_max + 0.01
     partial[10] = 1.0  # r_elbow never bent past 1 rad
-    th = hand(rig_bus, ref_config, [rig.q_min - 0.01, partial])
-    rc = main(["--hw", str(hw), "--step", "range", "--range-seconds", "0.4", "--json", *FAST])
-    th.join()
+    with Hand(rig_bus, ref_config, [rig.q_min - 0.01, partial]):
+        rc = main(["--hw", str(hw), "--step", "range", "--range-seconds", "0.6", "--json", *FAST])
     out = last_json(capsys)
     assert rc == 1
     assert any(

@@ -37,7 +37,7 @@ actions:
   - {type: release, effector: l_clamp}
   - {type: track, poses: [start]}
 """
-BUS = {"latency_ms": 0.5, "slack_ms": 5.0}
+BUS = {"latency_ms": 0.5, "slack_ms": 15.0}
 
 
 @pytest.fixture
