@@ -6,12 +6,16 @@ here every leg between keyframes is planned, so the move never cuts through the 
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
-from robodress.actions.base import ActionContext, ActionPrimitive, StepResult
+from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepResult
 from robodress.actions.follow import TrajectoryFollower, plan_through
 from robodress.errors import PlanningError
 from robodress.hal.base import JointState
+
+log = logging.getLogger(__name__)
 
 
 class Track(ActionPrimitive):
@@ -19,19 +23,32 @@ class Track(ActionPrimitive):
 
     kind = "track"
 
-    def __init__(self, label: str, poses: list[np.ndarray], joints: np.ndarray) -> None:
+    def __init__(
+        self, label: str, poses: list[np.ndarray], joints: np.ndarray, optional: bool = False
+    ) -> None:
         super().__init__(label)
         self.poses = poses
         self.joints = joints
+        self.optional = optional
+        self.skipped = ""
         self._follower: TrajectoryFollower | None = None
 
     def start(self, ctx: ActionContext, state: JointState) -> None:
         super().start(ctx, state)
-        trajectory, path = plan_through(ctx, self.poses, self.joints)
+        try:
+            trajectory, path = plan_through(ctx, self.poses, self.joints)
+        except PlanningError as exc:
+            if not self.optional:
+                raise
+            self.skipped = str(exc)
+            log.warning("%s: optional move skipped: %s", self.label, exc)
+            return
         self.planned_nodes = path.nodes
         self._follower = TrajectoryFollower(trajectory)
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
+        if self.skipped:
+            return StepResult(None, Status.DONE, info={"skipped": self.skipped})
         if self._follower is None:
             raise PlanningError("not_started", f"{self.label}: step() before start()")
         return self._follower.step(ctx, state)

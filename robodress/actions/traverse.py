@@ -15,19 +15,24 @@ whole path, and follow it.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepResult
-from robodress.actions.follow import TrajectoryFollower, plan_through
+from robodress.actions.follow import PLANNER_SETTINGS, TrajectoryFollower, plan_through
 from robodress.actions.solvers import SolverCache
 from robodress.errors import IKError, UnknownNameError
 from robodress.hal.base import JointState
 from robodress.ik import IKRequest, IKTerms
 
+log = logging.getLogger(__name__)
+
 TARGET_SPACING = 0.04  # [m] between consecutive keyframe targets
 # [m] a keyframe further than this from its target fails the plan; cloth needs no finer
 # aim, and a path node just off a limb may lie a centimetre or two out of reach.
 KEYFRAME_TOLERANCE = 0.03
+PLANNER_SLACK = -PLANNER_SETTINGS.margin  # contact the planner accepts as a start or goal
 KEYFRAME_MARGIN = 0.005  # [m] keyframes keep this far from static body parts
 
 
@@ -43,8 +48,14 @@ def solve_keyframes(
     solvers: SolverCache,
     targets: list[np.ndarray],
     stretch_direction: np.ndarray | None = None,
+    as_far_as_reachable: bool = True,
 ) -> list[np.ndarray]:
-    """Collision-free IK keyframes for ``targets``, each warm-started from the last."""
+    """Collision-free IK keyframes for ``targets``, each warm-started from the last.
+
+    With ``as_far_as_reachable`` the traversal ends at the last reachable target (a limb
+    stretched to its full length, a drag that runs out of reach near the shoulder) when
+    at least one target was reached; otherwise an unreachable target is an error.
+    """
     effectors, active, terms = solver_key
     solver = solvers.get(effectors, active, terms)
     q = ctx.last_command()
@@ -61,10 +72,16 @@ def solve_keyframes(
                 q_init=q,
             )
         )
-        if result.residual > KEYFRAME_TOLERANCE:
+        if result.residual > KEYFRAME_TOLERANCE or result.min_clearance < -PLANNER_SLACK:
+            if as_far_as_reachable and keyframes:
+                log.info(
+                    "traversal ends at target %d/%d: the next misses by %.3f m",
+                    i, len(targets), result.residual,
+                )  # fmt: skip
+                break
             raise IKError(
-                f"keyframe {i + 1}/{len(targets)} misses its target by {result.residual:.3f} m "
-                f"({result.reason or result.status})"
+                f"keyframe {i + 1}/{len(targets)}: {result.residual:.3f} m from its target, "
+                f"clearance {result.min_clearance * 1e3:.2f} mm ({result.reason or result.status})"
             )
         q = result.q
         keyframes.append(q)

@@ -90,11 +90,11 @@ class Controller:
         try:
             for action in actions:
                 state = backend.read_state()
-                action.start(self.ctx, state)
                 outcome = ActionOutcome(
                     action.label, action.kind, "running", state.stamp, state.stamp
                 )
                 result.outcomes.append(outcome)
+                action.start(self.ctx, state)
                 log.info("action %s (%s) starts at t=%.2f", action.label, action.kind, state.stamp)
                 while True:
                     tick_start = time.perf_counter()
@@ -165,6 +165,7 @@ class Controller:
                 result.outcomes[-1].failure = result.failure
                 result.outcomes[-1].reason = str(exc)
             log.warning("run stopped by %s: %s", type(exc).__name__, exc)
+            log.debug("where it was raised", exc_info=True)
             backend.safe_stop()
         return self._finish(result, tick, t0, wall0)
 

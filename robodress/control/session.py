@@ -91,7 +91,8 @@ def build_actions(
             moved = np.flatnonzero(np.any([np.abs(p - base) > 1e-12 for p in poses], axis=0))
             joints = np.intersect1d(moved, rig.arm_joint_indices)
             base = poses[-1]
-            out.append(Track(label, poses, joints if len(joints) else rig.arm_joint_indices))
+            joints = joints if len(joints) else rig.arm_joint_indices
+            out.append(Track(label, poses, joints, a.optional))
         elif a.type == "approach":
             seed = pose_vector(rig, base, task.poses[a.seed_pose])
             out.append(Approach(label, a.effector, a.feature, a.target, a.distance, seed, solvers))

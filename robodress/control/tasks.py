@@ -73,7 +73,7 @@ class TrackAction(_Strict):
 
     type: Literal["track"]
     poses: list[str] = Field(min_length=1)
-    plan: bool = True
+    optional: bool = Field(False, description="skip the move (with a warning) if no path exists")
 
 
 class ApproachAction(_Strict):

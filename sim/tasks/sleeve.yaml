@@ -36,7 +36,7 @@ actions:
   # Raise the dressed arm toward horizontal before letting go, so the sleeve does not
   # slide back down a steep arm (measured: at 1000 vertices a 45-degree arm let the
   # armhole slide 12 cm in the second after the release).
-  - {type: track, poses: [raise]}
+  - {type: track, poses: [raise], optional: true}
   - {type: release, effector: l_clamp}
   - {type: idle, seconds: 1.0}
 success:
