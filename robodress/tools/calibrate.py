@@ -390,3 +390,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 __all__ = ["calibrate", "main", "motion_hint", "validate"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

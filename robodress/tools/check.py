@@ -365,3 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 __all__ = ["CheckReport", "ServoCheck", "latency_info", "main", "measure_cycle", "run_check"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -281,3 +281,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 __all__ = ["ScanReport", "compare_with_config", "main", "ping_result", "scan_bus"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

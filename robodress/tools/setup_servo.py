@@ -173,3 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 __all__ = ["apply_setup", "find_servo", "main"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -118,3 +118,31 @@ def test_nothing_found_and_a_missing_port_fail(rig_bus, capsys):
     assert main(["--port", "/dev/does-not-exist", "--baud", "57600"]) == 1
     with pytest.raises(SystemExit):
         main(["--baud", "12345"])
+
+
+def test_the_console_script_prints_json_as_its_last_line(rig, ref_config, tmp_path):
+    import subprocess
+    import sys
+
+    from robodress.hal.dynamixel.emulator.rig import specs_for_config
+
+    with Emulator(specs_for_config(ref_config, rig.home), mode="process") as emu:
+        hw = config_copy(tmp_path, emu.port)
+        cmd = [
+            sys.executable,
+            "-m",
+            "robodress.tools.scan",
+            "--hw",
+            str(hw),
+            "--baud",
+            "57600,1000000",
+            "--max-id",
+            "20",
+            "--json",
+            *FAST,
+        ]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert sorted(s["id"] for s in out["servos"]) == sorted(ref_config.ids)
+    assert {s["baud"] for s in out["servos"]} == {ref_config.file.baud}
