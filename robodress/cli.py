@@ -90,6 +90,12 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from robodress.control.hil import main_run
+
+    return main_run(args)
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed of the planners")
     p.add_argument("--runs", help="folder for run folders (default: ./runs)")
@@ -124,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
     watch.add_argument("--video", help="write an MP4 here")
     sim.add_argument("--realtime", action="store_true", help="pace the twin to the wall clock")
     sim.set_defaults(func=_cmd_sim)
+
+    run = sub.add_parser("run", help="a hardware-in-the-loop session on a Dynamixel rig")
+    from robodress.control.hil.session import add_run_arguments
+
+    add_run_arguments(run)
+    run.set_defaults(func=_cmd_run)
 
     replay = sub.add_parser("replay", help="replay a run folder in the twin (viewer or video)")
     replay.add_argument("run", help="a run folder (with ticks.jsonl and summary.json)")
