@@ -238,3 +238,19 @@ def test_the_sleeve_task_runs_to_the_end_with_the_twin_in_lockstep(session, caps
     ticks = [json.loads(x) for x in (run_dir / "ticks.jsonl").read_text().splitlines()[1:]]
     assert [r["tick"] for r in ticks] == list(range(len(ticks))) and len(ticks) == s["ticks"]
     assert "cloth: the twin's, in lockstep" in capsys.readouterr().out
+
+
+def test_main_run_maps_errors_to_exit_codes(session, capsys):
+    import argparse
+
+    emu, hw, task, runs = session
+    parser = argparse.ArgumentParser()
+    hil.add_run_arguments(parser)
+    base = ["--hw", str(hw), "--runs", str(runs), "--latency-ms", "0.5", "--slack-ms", "15"]
+    args = parser.parse_args([*base, "--task", "no_such_task", "--yes"])
+    assert hil.main_run(args) == 2
+    assert "unknown task 'no_such_task'" in capsys.readouterr().err
+    emu.silence(3)
+    args = parser.parse_args([*base, "--task", str(task), "--yes", "--speed-scale", "1"])
+    assert hil.main_run(args) == 1
+    assert "servo 3 (l_shoulder_yaw) does not answer" in capsys.readouterr().err

@@ -23,6 +23,7 @@ from robodress.control.hil.prepare import (
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_OPERATOR,
+    EXIT_USAGE,
     cloth_needs,
     plan_lines,
     precheck,
@@ -355,16 +356,27 @@ def add_run_arguments(parser: Any) -> None:
 
 
 def main_run(args: Any) -> int:
-    """``robodress run``: :func:`run_session` with the options of :func:`add_run_arguments`."""
-    return run_session(
-        args.hw,
-        args.task,
-        args.speed_scale,
-        args.yes,
-        args.max_seconds,
-        args.port,
-        None,
-        runs_root=Path(args.runs) if args.runs else None,
-        latency_ms=args.latency_ms,
-        slack_ms=args.slack_ms,
-    )
+    """``robodress run``: :func:`run_session` with the options of :func:`add_run_arguments`.
+
+    Errors are printed as one line: a refused config or task exits 2 (nothing moved),
+    servos that are not ready exit 1.
+    """
+    try:
+        return run_session(
+            args.hw,
+            args.task,
+            args.speed_scale,
+            args.yes,
+            args.max_seconds,
+            args.port,
+            None,
+            runs_root=Path(args.runs) if args.runs else None,
+            latency_ms=args.latency_ms,
+            slack_ms=args.slack_ms,
+        )
+    except ConfigError as exc:
+        print(f"robodress run: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except RobodressError as exc:
+        print(f"robodress run: error: {exc}", file=sys.stderr)
+        return EXIT_FAULT
