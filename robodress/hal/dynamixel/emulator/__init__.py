@@ -5,7 +5,8 @@ the unmodified dynamixel-sdk opens as its serial port.
 """
 
 from robodress.hal.dynamixel.emulator.chain import FaultConfig, ServoChain
-from robodress.hal.dynamixel.emulator.server import Emulator, EmulatorOptions
+from robodress.hal.dynamixel.emulator.handle import Emulator
+from robodress.hal.dynamixel.emulator.server import EmulatorOptions
 from robodress.hal.dynamixel.emulator.servo import FAULT_BITS, EmulatedServo, ServoSpec
 
 __all__ = [

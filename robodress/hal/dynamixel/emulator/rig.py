@@ -9,7 +9,8 @@ import numpy as np
 from robodress.hal.dynamixel.backend import DynamixelBackend
 from robodress.hal.dynamixel.bus import DynamixelBus
 from robodress.hal.dynamixel.config import HardwareConfig, load_hw_config
-from robodress.hal.dynamixel.emulator.server import Emulator, EmulatorOptions
+from robodress.hal.dynamixel.emulator.handle import Emulator
+from robodress.hal.dynamixel.emulator.server import EmulatorOptions
 from robodress.hal.dynamixel.emulator.servo import ServoSpec
 from robodress.hal.dynamixel.registers import BAUD_RATES
 from robodress.model.rig import REPO_ROOT, RigModel
