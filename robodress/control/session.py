@@ -107,6 +107,7 @@ def build_actions(
                     a.timeout,
                     a.orientation_weight,
                     solvers,
+                    a.depth,
                 )
             )
         elif a.type == "stretch":
