@@ -29,7 +29,7 @@ actions:
   - {type: approach, effector: r_hand, feature: armhole, target: armhole_target, distance: 0.11,
      seed_pose: pre_align}
   - {type: align, effector: r_hand, feature: armhole, target: armhole_target, step: 0.007,
-     timeout: 8.0, depth: 0.02}
+     timeout: 8.0}
   - {type: stretch, effector: r_hand, anchor: l_clamp, distance: 0.08}
   - {type: drag, effector: l_clamp, along: [r_wrist_pitch, r_elbow, r_shoulder_pitch],
      offset_from: armhole, stop_short: 0.02}
