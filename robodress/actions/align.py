@@ -15,7 +15,6 @@ import time
 
 import numpy as np
 
-from robodress.actions.approach import opening_frame
 from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepResult
 from robodress.actions.solvers import SolverCache
 from robodress.cloth import feature_crossed, pierced
@@ -43,9 +42,6 @@ class Align(ActionPrimitive):
         timeout: Time budget [s]; then the action fails (``miss``, ``caught`` or ``pierced``).
         orientation_weight: Weight of E_orientation.
         solvers: The run's IK solver cache.
-        depth: After the crossing test passes, keep going until the effector's centre is
-            this far inside the feature's plane [m] (0: the seed's test alone). Measured: a
-            hand just past a held-open rim often slid back out during the stretch.
     """
 
     kind = "align"
@@ -60,10 +56,8 @@ class Align(ActionPrimitive):
         timeout: float,
         orientation_weight: float,
         solvers: SolverCache,
-        depth: float = 0.0,
     ) -> None:
         super().__init__(label)
-        self.depth = depth
         self.effector = effector
         self.feature = feature
         self.target = target
@@ -85,7 +79,6 @@ class Align(ActionPrimitive):
         self.solver = self.solvers.get([self.effector], self.active, terms)
         self.goal = ctx.world.alignment_goal(self.target)
         self.loop = ctx.world.garment.feature(self.feature).loop
-        self.inner = ctx.world.garment.feature(self.target).loop
         self.q_ref = ctx.last_command()
         self.last_dir: np.ndarray | None = None
 
@@ -112,12 +105,8 @@ class Align(ActionPrimitive):
         self.ever_pierced |= through
         self.crossed |= crossed
         info.update(crossed=crossed, pierced=through)
-        if self.crossed and not through:
-            c, n = opening_frame(obs.vertices, self.loop, self.inner)
-            inside = float(np.dot(c - eye.p_world, n))  # n points out of the opening
-            info["depth"] = inside
-            if inside >= self.depth:
-                return StepResult(None, Status.DONE, info=info)
+        if crossed and not through:
+            return StepResult(None, Status.DONE, info=info)
         if self.elapsed(state) >= self.timeout:
             failure = "pierced" if through else ("caught" if self.crossed else "miss")
             reason = f"not aligned after {self.timeout:g} s"

@@ -7,23 +7,16 @@ within every joint's speed and acceleration limits. Following it is then feed-fo
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
 
 from robodress.actions.base import ActionContext, Status, StepResult
-from robodress.errors import PlanningError
 from robodress.hal.base import JointState
 from robodress.planning import JointPath, PlannerSettings, make_chord_check, plan_path
 from robodress.planning.timing import Trajectory, time_parameterize
 
 # IK keyframes may touch (the IK's sphere gaps are active at 0 and come back at +-1e-11 m):
-# the planner accepts contact within this numerical slack. A start that a feedback action
-# (alignment pressing the hand against the clamp) left up to 1 mm in contact is accepted
-# too: the planner leaves it along a segment that never goes deeper.
-PLANNER_SETTINGS = PlannerSettings(margin=-1e-6, endpoint_tolerance=1e-3)
-log = logging.getLogger(__name__)
-
+# the planner accepts contact within this numerical slack, no penetration beyond it.
+PLANNER_SETTINGS = PlannerSettings(margin=-1e-6)
 SETTLE_TOLERANCE = 0.02  # [rad] measured vs. final sample before a move counts as done
 SETTLE_SECONDS = 1.0  # how long a move may take to settle after its last sample
 
@@ -59,16 +52,11 @@ def plan_through(
         nodes += leg.nodes
         q = goal
     path = JointPath(np.vstack(waypoints), joints, nodes)
-    # The straight steps between ticks are certified collision-free too, unless the path
-    # starts in contact (the check admits none): then the planner's certified edges alone.
+    # The straight steps between ticks are certified collision-free too.
     chord_check = make_chord_check(
         ctx.rig, path.q[0], joints, ctx.world.obstacles, settings or PLANNER_SETTINGS
     )
-    try:
-        return time_parameterize(path, ctx.backend.limits, ctx.dt, chord_check=chord_check), path
-    except PlanningError as exc:
-        log.warning("tick-step check refused the timing (%s); timing the certified path", exc)
-        return time_parameterize(path, ctx.backend.limits, ctx.dt), path
+    return time_parameterize(path, ctx.backend.limits, ctx.dt, chord_check=chord_check), path
 
 
 class TrajectoryFollower:

@@ -107,7 +107,6 @@ def build_actions(
                     a.timeout,
                     a.orientation_weight,
                     solvers,
-                    a.depth,
                 )
             )
         elif a.type == "stretch":

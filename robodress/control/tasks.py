@@ -97,9 +97,6 @@ class AlignAction(_Strict):
     step: float = Field(0.007, gt=0.0, le=0.03, description="[m] per tick")
     timeout: float = Field(8.0, gt=0.0, le=120.0, description="[s]")
     orientation_weight: float = Field(0.05, ge=0.0)
-    depth: float = Field(
-        0.0, ge=0.0, le=0.3, description="[m] past the feature's plane before it counts as done"
-    )
 
 
 class StretchAction(_Strict):
