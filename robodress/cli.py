@@ -132,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=_cmd_sim)
 
     run = sub.add_parser("run", help="a hardware-in-the-loop session on a Dynamixel rig")
-    from robodress.control.hil.session import add_run_arguments
+    from robodress.control.hil_options import add_run_arguments
 
     add_run_arguments(run)
     run.set_defaults(func=_cmd_run)

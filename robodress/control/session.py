@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from robodress.actions.align import Align, limb_capsules
+from robodress.actions.align import Align
 from robodress.actions.approach import Approach
 from robodress.actions.base import ActionContext, ActionPrimitive
 from robodress.actions.grip import Grip, Idle, Release
@@ -26,7 +26,7 @@ from robodress.control import metrics, tasks
 from robodress.control.controller import Controller, RunResult
 from robodress.control.ticklog import TickLog
 from robodress.control.world import World, capsule_spheres
-from robodress.errors import ConfigError, UnknownNameError
+from robodress.errors import ConfigError
 from robodress.model import MujocoKinematics, RigModel, load_rig
 from robodress.planning import ObstacleSpheres
 
@@ -444,10 +444,8 @@ def run_trial(
 __all__ = [
     "TrialMetrics",
     "TrialVariation",
-    "UnknownNameError",
     "build_actions",
     "check_task",
-    "limb_capsules",
     "pose_vector",
     "run_trial",
 ]

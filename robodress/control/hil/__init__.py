@@ -54,13 +54,9 @@ from robodress.control.hil.prepare import (
     previous_sessions,
     session_world,
 )
-from robodress.control.hil.session import (
-    FIRST_SESSION_SPEED,
-    add_run_arguments,
-    main_run,
-    run_session,
-)
+from robodress.control.hil.session import FIRST_SESSION_SPEED, main_run, run_session
 from robodress.control.hil.shadow import SHADOW_TOLERANCE, ShadowCheck
+from robodress.control.hil_options import add_run_arguments
 
 __all__ = [
     "BLIND_ACTIONS",

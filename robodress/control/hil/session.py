@@ -338,25 +338,8 @@ def _exit_code(result: RunResult, backend: HilBackend, keys: StopKeys) -> int:
     return EXIT_FAULT
 
 
-def add_run_arguments(parser: Any) -> None:
-    """The options of ``robodress run`` (for the CLI's subparser)."""
-    parser.add_argument("--hw", required=True, help="hardware config (hw_config/*.yaml)")
-    parser.add_argument("--task", required=True, help="a shipped task's name or a task file")
-    parser.add_argument(
-        "--speed-scale",
-        type=float,
-        help="fraction of the speed limits (default: 0.5 on a rig's first session, else 1)",
-    )
-    parser.add_argument("--yes", action="store_true", help="start without asking")
-    parser.add_argument("--max-seconds", type=float, help="end the session after this long")
-    parser.add_argument("--port", help="serial port (overrides the config's)")
-    parser.add_argument("--runs", help="folder for run folders (default: ./runs)")
-    parser.add_argument("--latency-ms", type=float, help="adapter latency [ms]")
-    parser.add_argument("--slack-ms", type=float, default=1.0, help="packet timeout slack [ms]")
-
-
 def main_run(args: Any) -> int:
-    """``robodress run``: :func:`run_session` with the options of :func:`add_run_arguments`.
+    """``robodress run``: :func:`run_session` with the options of ``add_run_arguments``.
 
     Errors are printed as one line: a refused config or task exits 2 (nothing moved),
     servos that are not ready exit 1.
