@@ -1,0 +1,82 @@
+"""Shared pieces of the perception tests: a camera, a deformed sleeve, a twin scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robodress.cloth import Garment, make_sleeve
+from robodress.hal.sim import SceneParams, SimScene, build_scene
+from robodress.hal.sim.raster import render_depth
+from robodress.perception.camera import DepthFrame, intrinsics_from_fovy
+
+WIDTH, HEIGHT = 160, 120
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """T_world_camera of an optical frame (z forward, y down) at ``eye`` facing ``target``."""
+    z = np.asarray(target, float) - np.asarray(eye, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, y, z], axis=1)
+    T[:3, 3] = eye
+    return T
+
+
+@pytest.fixture(scope="session")
+def camera() -> tuple[np.ndarray, np.ndarray]:
+    """K and T_world_camera of a camera 0.7 m in front of the origin, looking at it."""
+    K = intrinsics_from_fovy(WIDTH, HEIGHT, 60.0)
+    return K, look_at(np.array([0.7, -0.15, 0.05]), np.array([0.0, 0.0, -0.2]))
+
+
+def render(K, T, vertices, faces, stamp=0.0, capsules=()) -> DepthFrame:
+    z = render_depth(K, T, WIDTH, HEIGHT, [(vertices, faces)], list(capsules), 4.0)
+    return DepthFrame(z, K, T, stamp, "test")
+
+
+@pytest.fixture(scope="session")
+def sleeve() -> Garment:
+    return make_sleeve(0.06, 0.45, n_vertices=500)
+
+
+def bend(vertices: np.ndarray, amount: float) -> np.ndarray:
+    """A smooth deformation of the sleeve (armhole at z = 0, running down -z).
+
+    The sleeve bends toward +x along its length (quadratic in depth), squashes a
+    little in y and shifts; ``amount`` scales it (0.1 gives about 5 cm at the cuff).
+    """
+    v = np.array(vertices, dtype=float)
+    depth = -v[:, 2]
+    v[:, 0] += amount * (depth / 0.45) ** 2 * 0.45
+    v[:, 1] *= 1.0 - 0.2 * amount * depth / 0.45
+    v[:, 2] += 0.05 * amount * np.sin(3.0 * v[:, 0] / 0.06)
+    return v
+
+
+def world(vertices: np.ndarray) -> np.ndarray:
+    """The sleeve's frame placed in the world: tilted 20 degrees about y."""
+    a = np.radians(20.0)
+    R = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    return vertices @ R.T + np.array([0.0, 0.0, 0.0])
+
+
+def surface_samples(vertices, faces, n, rng) -> np.ndarray:
+    """``n`` points spread uniformly over a triangle mesh. Shape (n, 3)."""
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    f = rng.choice(len(faces), n, p=area / area.sum())
+    a, b = rng.random(n), rng.random(n)
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    t = tri[f]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+
+
+@pytest.fixture(scope="session")
+def sleeve_scene(rig) -> SimScene:
+    """The twin's sleeve scene, coarse and briefly settled (fast to build)."""
+    return build_scene(SceneParams(scene="sleeve", n_vertices=300, settle_time=1.0), rig=rig)
