@@ -83,7 +83,7 @@ class Align(ActionPrimitive):
         self.last_dir: np.ndarray | None = None
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
-        obs = ctx.backend.cloth_observation()
+        obs = ctx.cloth_observation()
         if obs is None:
             return StepResult(
                 None,

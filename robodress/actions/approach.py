@@ -69,7 +69,7 @@ class Approach(ActionPrimitive):
 
     def start(self, ctx: ActionContext, state: JointState) -> None:
         super().start(ctx, state)
-        obs = ctx.backend.cloth_observation()
+        obs = ctx.cloth_observation()
         if obs is None:
             raise IKError(f"{self.label}: approach needs a cloth observation")
         garment = ctx.world.garment

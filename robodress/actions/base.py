@@ -9,13 +9,14 @@ talk to :class:`robodress.hal.base.Backend` only, never to a concrete backend.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
 import numpy as np
 
-from robodress.hal.base import Backend, JointState
+from robodress.hal.base import Backend, ClothObservation, JointState
 from robodress.model import MujocoKinematics, RigModel
 
 
@@ -61,6 +62,9 @@ class ActionContext:
         world: Scene knowledge the controller gathered (garment geometry, body points,
             obstacle spheres); see :class:`robodress.control.world.World`.
         rng: Random generator for planners.
+        cloth: Where alignment's cloth mesh comes from: a callable giving the current
+            estimate (the perception layer's, with ``cloth_source: camera``), or None for
+            the backend's own observation (ground truth in the twin).
     """
 
     backend: Backend
@@ -68,10 +72,17 @@ class ActionContext:
     kin: MujocoKinematics
     world: Any
     rng: np.random.Generator
+    cloth: Callable[[], ClothObservation | None] | None = None
 
     @property
     def dt(self) -> float:
         return self.backend.control_dt
+
+    def cloth_observation(self) -> ClothObservation | None:
+        """The cloth mesh actions should use now (estimated or the backend's)."""
+        if self.cloth is not None:
+            return self.cloth()
+        return self.backend.cloth_observation()
 
     def last_command(self) -> np.ndarray:
         """The last safe command (where the next tick's speed window is centred) [rad]."""

@@ -198,7 +198,7 @@ class Drag(_PlannedTraversal):
         if self.offset_from is not None:
             # Keep the held feature where it is relative to the effector: the nodes are
             # limb points, and the effector rides that far from the feature's centre.
-            obs = ctx.backend.cloth_observation()
+            obs = ctx.cloth_observation()
             if obs is None:
                 raise IKError(f"{self.label}: offset_from needs a cloth observation")
             loop = ctx.world.garment.feature(self.offset_from).loop
