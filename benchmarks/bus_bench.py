@@ -4,12 +4,12 @@ The reference rig's 13 servos run on the emulated Protocol 2.0 bus in a separate
 process (a pty). One control cycle is:
 
 - ours: ``DynamixelBackend.wait_for_tick()`` (its sleep switched off: the state read,
-  a Fast Sync Read of the 16-byte indirect state block, plus decoding and the safety
+  a Fast Sync Read of the 17-byte indirect state block, plus decoding and the safety
   layer) and ``send_positions(q)`` (the command filter, tick conversion and one Sync
   Write of Goal Position);
 - bare: the same two transactions with the unmodified SDK (``GroupSyncRead.fastSyncRead``
-  of 16 bytes at Indirect Data 1 and ``getData`` of every field, ``GroupSyncWrite`` of
-  13 goals), nothing else.
+  of the same 17 bytes at Indirect Data 1 and ``getData`` of every field,
+  ``GroupSyncWrite`` of 13 goals), nothing else.
 
 Blocks of cycles alternate between the two; reported are medians per cycle of wall
 time and of this process's CPU time (the SDK busy-polls the port, so its CPU time
@@ -65,7 +65,10 @@ def run_ours(be, n: int) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
 class BareLoop:
     """The same transactions with nothing but the SDK."""
 
-    def __init__(self, port_name: str, ids: list[int], address: int, size: int) -> None:
+    def __init__(self, port_name: str, ids: list[int], layout) -> None:  # noqa: ANN001
+        address, size = layout.address, layout.size
+        self.fields = [(address + s.offset, s.size) for s in layout.slots.values()]
+        self.position = address + layout.slots["position"].offset
         self.port = PortHandler(port_name)
         self.port.openPort()
         self.port.setBaudRate(1_000_000)
@@ -82,21 +85,19 @@ class BareLoop:
             self.ph.write1ByteTxRx(self.port, i, 98, 0)  # no watchdog between blocks
         assert self.read.fastSyncRead() == COMM_SUCCESS
         for i in self.ids:
-            self.goals[i] = self.read.getData(i, self.address, 4)
+            self.goals[i] = self.read.getData(i, self.position, 4)
             self.write.addParam(i, pack(self.goals[i], 4))
 
     def run(self, n: int) -> tuple[np.ndarray, np.ndarray, int]:
         wall, cpu = np.empty(n), np.empty(n)
         failures = 0
-        offsets = (0, 4, 8, 10, 11, 12, 14)
-        sizes = (4, 4, 2, 1, 1, 2, 2)
         for k in range(n):
             t0, c0 = time.perf_counter(), time.process_time()
             if self.read.fastSyncRead() != COMM_SUCCESS:
                 failures += 1
             for i in self.ids:
-                for off, sz in zip(offsets, sizes):
-                    self.read.getData(i, self.address + off, sz)
+                for address, size in self.fields:
+                    self.read.getData(i, address, size)
                 self.write.changeParam(i, pack(self.goals[i], 4))
             self.write.txPacket()
             wall[k], cpu[k] = time.perf_counter() - t0, time.process_time() - c0
@@ -121,7 +122,7 @@ def measure(rig, realtime: bool, per_block: int, blocks: int) -> dict:  # noqa: 
                 ours_c.append(c)
                 layout, ids = be.layout, be.ids
             if bare is None:
-                bare = BareLoop(emu.port, ids, layout.address, layout.size)
+                bare = BareLoop(emu.port, ids, layout)
             bare.start()
             w, c, f = bare.run(per_block)
             bare_w.append(w)

@@ -17,6 +17,8 @@ import numpy as np
 
 from robodress.errors import SafetyError
 
+_PIECE_OFFSETS = np.array([-1.0, 0.0, 1.0])
+
 
 @dataclass(frozen=True)
 class JointLimits:
@@ -73,13 +75,12 @@ def braking_speed(distance: np.ndarray, a_max: np.ndarray, dt: float) -> np.ndar
     """
     q = a_max * dt
     v_cont = a_max * (np.sqrt(dt * dt / 4.0 + 2.0 * distance / a_max) - dt / 2.0)
-    best = np.zeros_like(v_cont)
-    for offset in (-1, 0, 1):
-        m = np.maximum(np.floor(v_cont / q) + offset, 0.0)
-        v = distance / (dt * (m + 1.0)) + q * m / 2.0
-        on_piece = (v >= m * q - 1e-12) & (v <= (m + 1.0) * q + 1e-12)
-        best = np.where(on_piece, np.maximum(best, v), best)
-    return best
+    base = np.floor(v_cont / q)
+    # The three candidate pieces m - 1, m, m + 1 at once (one leading axis).
+    m = np.maximum(base + _PIECE_OFFSETS.reshape((3,) + (1,) * np.ndim(base)), 0.0)
+    v = distance / (dt * (m + 1.0)) + q * m / 2.0
+    on_piece = (v >= m * q - 1e-12) & (v <= (m + 1.0) * q + 1e-12)
+    return np.maximum(0.0, np.where(on_piece, v, 0.0).max(axis=0))
 
 
 def command_box(
@@ -105,26 +106,30 @@ def command_box(
     """
     if dt <= 0:
         raise SafetyError(f"control period must be > 0, got {dt}")
-    q_cmd = np.clip(q_cmd, limits.q_min, limits.q_max)
+    q_min, q_max = limits.q_min, limits.q_max
+    # ndarray.clip is np.clip without its dispatch layer (same ufunc, same result).
+    q_cmd = np.asarray(q_cmd).clip(q_min, q_max)
+    to_max = q_max - q_cmd
     # Velocities allowed by the limits, the speed window and the braking distance.
-    v_lo = np.maximum((limits.q_min - q_cmd) / dt, -limits.v_max)
-    v_hi = np.minimum((limits.q_max - q_cmd) / dt, limits.v_max)
-    brake_hi = braking_speed(np.maximum(limits.q_max - q_cmd, 0.0), limits.a_max, dt)
-    brake_lo = -braking_speed(np.maximum(q_cmd - limits.q_min, 0.0), limits.a_max, dt)
-    v_lo = np.minimum(np.maximum(v_lo, brake_lo), 0.0)
-    v_hi = np.maximum(np.minimum(v_hi, brake_hi), 0.0)
+    v_lo = np.maximum((q_min - q_cmd) / dt, -limits.v_max)
+    v_hi = np.minimum(to_max / dt, limits.v_max)
+    # Both braking bounds in one call: distance to the upper limit, then to the lower one.
+    brake = braking_speed(np.maximum(np.array((to_max, q_cmd - q_min)), 0.0), limits.a_max, dt)
+    v_lo = np.minimum(np.maximum(v_lo, -brake[1]), 0.0)
+    v_hi = np.maximum(np.minimum(v_hi, brake[0]), 0.0)
     if use_acceleration:
         a_lo = v_cmd - limits.a_max * dt
         a_hi = v_cmd + limits.a_max * dt
         lo = np.maximum(v_lo, a_lo)
         hi = np.minimum(v_hi, a_hi)
         empty = lo > hi
-        # Acceleration gives way: take the end of the limit/speed interval nearest to it.
-        lo = np.where(empty, np.where(a_hi < v_lo, v_lo, v_hi), lo)
-        hi = np.where(empty, lo, hi)
+        if empty.any():
+            # Acceleration gives way: take the end of the limit/speed interval nearest to it.
+            lo = np.where(empty, np.where(a_hi < v_lo, v_lo, v_hi), lo)
+            hi = np.where(empty, lo, hi)
         v_lo, v_hi = lo, hi
-    lower = np.clip(q_cmd + v_lo * dt, limits.q_min, limits.q_max)
-    upper = np.clip(q_cmd + v_hi * dt, limits.q_min, limits.q_max)
+    lower = (q_cmd + v_lo * dt).clip(q_min, q_max)
+    upper = (q_cmd + v_hi * dt).clip(q_min, q_max)
     return CommandBox(lower, np.maximum(upper, lower))
 
 
@@ -147,7 +152,7 @@ class ClampResult:
 
 def clamp_to_box(q_target: np.ndarray, box: CommandBox) -> tuple[np.ndarray, np.ndarray]:
     """Clip ``q_target`` into ``box``; returns (q, clipped mask)."""
-    q = np.clip(q_target, box.lower, box.upper)
+    q = np.asarray(q_target).clip(box.lower, box.upper)
     return q, np.abs(q - q_target) > 1e-12
 
 
@@ -223,5 +228,5 @@ class CommandFilter:
         n = len(self.limits.q_min)
         if q.shape != (n,):
             raise SafetyError(f"{what} must have shape ({n},), got {q.shape}")
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             raise SafetyError(f"{what} is not finite: {q.tolist()}")

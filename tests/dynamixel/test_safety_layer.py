@@ -1,5 +1,6 @@
 """The hardware safety rules, without a bus."""
 
+import numpy as np
 import pytest
 
 from robodress.hal.dynamixel.safety_layer import (
@@ -19,11 +20,13 @@ def layer():
     return SafetyLayer(SERVOS, SafetyLimits(max_failed_cycles=3), DT)
 
 
-def ok(t, **kw):
-    base = dict(hardware_error={1: 0, 4: 0}, temperature={1: 30.0, 4: 30.0},
-                voltage={1: 12.0, 4: 12.0})
+def ok(t, valid=(True, True), **kw):
+    """A read of both servos (arrays in the layer's servo order: ids 1, 4)."""
+    base = dict(hardware_error=(0, 0), temperature=(30.0, 30.0), voltage=(12.0, 12.0),
+                bus_watchdog=(5, 5))
     base.update(kw)
-    return ReadOutcome(t, True, **base)
+    arrays = {k: np.array(v) for k, v in base.items()}
+    return ReadOutcome(t, all(valid), np.array(valid), **arrays)
 
 
 def test_a_good_fresh_read_allows_a_write_and_a_stale_one_does_not(layer):
@@ -58,7 +61,7 @@ def test_n_consecutive_failed_cycles_stop(layer):
 
 
 def test_a_hardware_error_stops_at_once_with_a_report(layer):
-    v = layer.on_read(ok(1.0, hardware_error={1: 0, 4: 0x24}))
+    v = layer.on_read(ok(1.0, hardware_error=(0, 0x24)))
     assert v.stop is not None
     text = str(ServoFaultError(v.stop))
     assert "servo 4 (l_elbow, XM430-W350)" in text
@@ -67,20 +70,44 @@ def test_a_hardware_error_stops_at_once_with_a_report(layer):
 
 
 def test_a_hardware_error_in_a_partial_read_still_stops(layer):
-    v = layer.on_read(ReadOutcome(1.0, False, hardware_error={1: 0x20}))
+    v = layer.on_read(ok(1.0, valid=(True, False), hardware_error=(0x20, 0)))
     assert v.stop is not None and v.stop.faults[0].servo.dxl_id == 1
 
 
+def test_rows_without_fresh_data_are_not_judged(layer):
+    v = layer.on_read(ok(1.0, valid=(True, False), hardware_error=(0, 0x20),
+                         temperature=(30.0, 99.0), bus_watchdog=(5, -1)))
+    assert v.stop is None and not layer.may_write(1.0)
+
+
+def test_a_hardware_error_seen_only_through_the_alert_bit_stops(layer):
+    v = layer.on_read(ReadOutcome(1.0, False, alerts={4: None}))
+    assert v.stop is not None and v.stop.faults[0].servo.dxl_id == 4
+    assert "Alert bit in its status packet; Hardware Error Status not read" in str(v.stop)
+    layer.clear()
+    v = layer.on_read(ReadOutcome(1.0, False, alerts={1: 0x01}))
+    assert "input voltage error (Hardware Error Status 0x01)" in str(v.stop)
+
+
+def test_a_tripped_bus_watchdog_stops_with_a_report(layer):
+    v = layer.on_read(ok(1.0, bus_watchdog=(5, -1)))
+    assert v.stop is not None and v.stop.reason == "Bus Watchdog tripped"
+    assert [f.kind for f in v.stop.faults] == ["watchdog"]
+    text = str(ServoFaultError(v.stop))
+    assert "servo 4 (l_elbow, XM430-W350): Bus Watchdog tripped" in text
+    assert "rearm()" in text
+
+
 def test_temperature_warns_once_then_stops(layer):
-    v = layer.on_read(ok(1.0, temperature={1: 66.0, 4: 30.0}))
+    v = layer.on_read(ok(1.0, temperature=(66.0, 30.0)))
     assert v.stop is None and len(v.warnings) == 1 and "temperature 66 C" in v.warnings[0]
-    assert layer.on_read(ok(1.02, temperature={1: 67.0, 4: 30.0})).warnings == ()
-    v = layer.on_read(ok(1.04, temperature={1: 72.0, 4: 30.0}))
+    assert layer.on_read(ok(1.02, temperature=(67.0, 30.0))).warnings == ()
+    v = layer.on_read(ok(1.04, temperature=(72.0, 30.0)))
     assert v.stop is not None and v.stop.faults[0].kind == "temperature"
 
 
 def test_voltage_warns_near_the_bounds_and_stops_outside(layer):
-    v = layer.on_read(ok(1.0, voltage={1: 10.3, 4: 12.0}))
+    v = layer.on_read(ok(1.0, voltage=(10.3, 12.0)))
     assert v.stop is None and "voltage" in v.warnings[0]
-    v = layer.on_read(ok(1.02, voltage={1: 12.0, 4: 15.5}))
+    v = layer.on_read(ok(1.02, voltage=(12.0, 15.5)))
     assert v.stop is not None and "servo 4" in str(v.stop)

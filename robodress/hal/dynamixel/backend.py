@@ -16,6 +16,11 @@ Offset, position limits in position mode) only where it differs and only with
 torque off; Status Return Level, Bus Watchdog cleared, Profile Velocity /
 Acceleration from the rig's limits, indirect addresses of the state block; the
 first state read; goal = present; torque on; Bus Watchdog armed.
+
+The per-cycle path is kept lean (it runs at the control rate on a shared core):
+the state arrives as one integer array, conversions use per-servo constants
+computed once, the goals leave through a Sync Write packet patched in place, and
+the telemetry is built only when someone looks at it.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import numpy as np
 
 from robodress.errors import HardwareError, SafetyError
 from robodress.hal.base import Backend, CommandReport, JointState
-from robodress.hal.dynamixel.bus import DynamixelBus
+from robodress.hal.dynamixel.bus import DynamixelBus, GoalSyncWrite
 from robodress.hal.dynamixel.config import HardwareConfig
 from robodress.hal.dynamixel.connect_sequence import (
     check_servos,
@@ -60,7 +65,10 @@ START_TOLERANCE = 0.05
 
 @dataclass(frozen=True)
 class BusEvent:
-    """Something the backend noticed: ``unresponsive``, ``stop``, ``warning``, ``reboot``."""
+    """Something the backend noticed.
+
+    ``kind`` is ``unresponsive``, ``stop``, ``warning``, ``reboot`` or ``rearm``.
+    """
 
     time: float
     kind: str
@@ -78,6 +86,7 @@ class Telemetry:
         voltage: Present Input Voltage [V].
         tick: Realtime Tick [ms, modulo 32768].
         hardware_error: Hardware Error Status.
+        bus_watchdog: Bus Watchdog register [20 ms units; -1: tripped].
     """
 
     current: np.ndarray
@@ -85,6 +94,7 @@ class Telemetry:
     voltage: np.ndarray
     tick: np.ndarray
     hardware_error: np.ndarray
+    bus_watchdog: np.ndarray
 
 
 class DynamixelBackend(Backend):
@@ -131,12 +141,19 @@ class DynamixelBackend(Backend):
             s.voltage_min_v, s.voltage_max_v, s.voltage_warn_margin_v), self._dt)
         self._clock, self._sleep = clock, sleep
         self.events: list[BusEvent] = []
-        self.telemetry: Telemetry | None = None
         self.fast_sync_read = False
         self.layout: StateLayout | None = None
         self._reader: StateReader | None = None
+        self._goals: GoalSyncWrite | None = None
         self._state: JointState | None = None
         self._raw_position = np.zeros(len(self.ids), dtype=np.int64)
+        self._tel_values: np.ndarray | None = None
+        self._telemetry: Telemetry | None = None
+        tm = self.tick_map  # per-servo constants of the conversions, computed once
+        self._tick_zero = tm.zero_ticks + tm.offset_ticks
+        self._rad_per_tick = tm.rad_per_tick
+        self._q_per_tick = tm.direction * tm.rad_per_tick
+        self._qd_per_unit = tm.direction * tm.velocity_unit
         self._last_read_attempt = -np.inf
         self._next_tick = 0.0
         self._last_written: np.ndarray | None = None
@@ -170,8 +187,14 @@ class DynamixelBackend(Backend):
         for k, j in enumerate(self.config.joints):
             configure_servo(bus, cfg, j, k, self.limits, self.tick_map, self.layout)
         bus.return_delay_s = cfg.return_delay_us * 1e-6
+        table = self.config.joints[0].table
         self._reader = StateReader(bus, self.ids, self.layout, self.fast_sync_read,
-                                   self.config.safety.read_retries, self._dt, self._clock)
+                                   self.config.safety.read_retries, self._dt, self._clock,
+                                   table.spec(Register.HARDWARE_ERROR_STATUS).address)
+        self._goals = bus.goal_writer(self._goal_address(), 4, self.ids)
+        c = self.layout.columns
+        self._cols = tuple(c[name] for name in (
+            "position", "velocity", "hardware_error", "temperature", "voltage", "bus_watchdog"))
         self.safety.clear()
         outcome = self._poll(self._clock() + 0.1, probe=False)
         self._last_read_attempt = self._clock()
@@ -201,40 +224,44 @@ class DynamixelBackend(Backend):
             self._event("unresponsive", (i,), f"servo {i} ({info.joint}, {info.model}) "
                         "does not answer")
             log.error("servo %d (%s) does not answer", i, info.joint)
-        values = r.values
-        ok = len(values) == len(self.ids)
-        self._store(values, r.started, ok)
-        return ReadOutcome(
-            time=self._clock(),
-            ok=ok,
-            hardware_error={i: v["hardware_error"] for i, v in values.items()},
-            temperature={i: float(v["temperature"]) for i, v in values.items()},
-            voltage={i: v["voltage"] * 0.1 for i, v in values.items()},
-            unresponsive=r.unresponsive,
-        )
+        ok = bool(r.valid.all())
+        self._store(r.values, r.valid, r.started, ok)
+        v = r.values
+        _, _, c_hw, c_temp, c_volt, c_wd = self._cols
+        return ReadOutcome(self._clock(), ok, r.valid, v[:, c_hw], v[:, c_temp],
+                           v[:, c_volt] * 0.1, v[:, c_wd], r.alerts, r.unresponsive)
 
-    def _store(self, values: dict[int, dict[str, int]], stamp: float, ok: bool) -> None:
-        n = len(self.ids)
-        tel = self.telemetry
-        arrays = {name: (getattr(tel, name).copy() if tel is not None else np.zeros(n))
-                  for name in ("current", "temperature", "voltage", "tick", "hardware_error")}
-        for k, i in enumerate(self.ids):
-            v = values.get(i)
-            if v is None:
-                continue
-            arrays["current"][k] = v["current"]
-            arrays["temperature"][k] = v["temperature"]
-            arrays["voltage"][k] = v["voltage"] * 0.1
-            arrays["tick"][k] = v["tick"]
-            arrays["hardware_error"][k] = v["hardware_error"]
-        self.telemetry = Telemetry(**arrays)
+    def _store(self, values: np.ndarray, valid: np.ndarray, stamp: float, ok: bool) -> None:
+        """Keep the read's fields (telemetry) and, when complete, the joint state."""
+        if ok or self._tel_values is None:
+            self._tel_values = values
+        else:
+            merged = self._tel_values.copy()
+            merged[valid] = values[valid]
+            self._tel_values = merged
+        self._telemetry = None
         if not ok:
             return
-        pos = np.array([values[i]["position"] for i in self.ids], dtype=np.int64)
-        vel = np.array([values[i]["velocity"] for i in self.ids], dtype=np.int64)
+        c_pos, c_vel = self._cols[:2]
+        pos = values[:, c_pos]
         self._raw_position = pos
-        self._state = JointState(self.tick_map.to_rad(pos), self.tick_map.velocity_to_rad_s(vel),
-                                 stamp)
+        self._state = JointState((pos - self._tick_zero) * self._q_per_tick,
+                                 values[:, c_vel] * self._qd_per_unit, stamp)
+
+    @property
+    def telemetry(self) -> Telemetry | None:
+        """The last read's servo measurements (the latest of each servo), or None."""
+        if self._telemetry is None and self._tel_values is not None:
+            v, c = self._tel_values, self.layout.columns
+            self._telemetry = Telemetry(
+                current=v[:, c["current"]].astype(float),
+                temperature=v[:, c["temperature"]].astype(float),
+                voltage=v[:, c["voltage"]] * 0.1,
+                tick=v[:, c["tick"]].astype(float),
+                hardware_error=v[:, c["hardware_error"]].astype(float),
+                bus_watchdog=v[:, c["bus_watchdog"]].astype(float),
+            )
+        return self._telemetry
 
     def _cycle(self, deadline: float) -> None:
         """Read the state and act on the safety layer's verdict (raises on a new stop)."""
@@ -261,12 +288,10 @@ class DynamixelBackend(Backend):
         try:
             if self.config.safety.stop == "torque_off":
                 self._torque_off_all()
+            elif outcome.ok or self._last_written is None:
+                self.bus.write_values(self._goals, self._raw_position)
             else:
-                present = {i: int(t) for i, t in zip(self.ids, self._raw_position)}
-                if outcome.ok or self._last_written is None:
-                    self.bus.sync_write(self._goal_address(), 4, present)
-                else:
-                    self._write_goal(self._last_written)
+                self._write_goal(self._last_written)
         except HardwareError as exc:
             log.error("dynamixel: the stop could not be sent: %s", exc)
         self._stop_done = True
@@ -310,7 +335,7 @@ class DynamixelBackend(Backend):
         q_target = np.array(q_target, dtype=float)
         if q_target.shape != (self.rig.nq,):
             raise SafetyError(f"target must have shape ({self.rig.nq},), got {q_target.shape}")
-        if not np.all(np.isfinite(q_target)):
+        if not np.isfinite(q_target).all():
             raise SafetyError(f"target is not finite: {q_target.tolist()}")
         if self.safety.stopped is not None:
             raise ServoFaultError(self.safety.stopped)
@@ -323,7 +348,13 @@ class DynamixelBackend(Backend):
             q_hold = self.filter.hold()
             return CommandReport(q_hold, q_target, np.abs(q_hold - q_target) > 1e-12, True,
                                  (f"write blocked: {reason}",))
-        return super().send_positions(q_target)
+        # What Backend.send_positions does, without its second pass over the target.
+        q_meas = self._read_state().q if self.filter.lag_bound is not None else None
+        result = self.filter.apply(q_target, q_meas)
+        if result.reasons and log.isEnabledFor(logging.DEBUG):
+            log.debug("%s: %s", self.name, "; ".join(result.reasons))
+        self._write_positions(result.q)
+        return CommandReport(result.q, q_target, result.clipped, result.held, result.reasons)
 
     def _gripper_step(self, k: int) -> float:
         """Next gripper target [rad]: toward open/closed, slowing so it stops on it."""
@@ -334,8 +365,9 @@ class DynamixelBackend(Backend):
         return last + float(np.clip(err, -v * self._dt, v * self._dt))
 
     def _write_goal(self, q: np.ndarray) -> None:
-        ticks = self.tick_map.to_ticks(q)
-        self.bus.sync_write(self._goal_address(), 4, dict(zip(self.ids, ticks.tolist())))
+        """One Sync Write of Goal Position for joint angles ``q`` [rad] (``TickMap.to_ticks``)."""
+        centred = np.rint(q * self.tick_map.direction / self._rad_per_tick)
+        self.bus.write_values(self._goals, centred.astype(np.int64) + self._tick_zero)
 
     def _write_positions(self, q: np.ndarray) -> None:
         self._write_goal(q)
@@ -379,6 +411,25 @@ class DynamixelBackend(Backend):
     def stop_report(self) -> StopReport | None:
         """Why the rig is stopped, or None."""
         return self.safety.stopped
+
+    def rearm(self) -> None:
+        """Recover from a Bus Watchdog trip without a reboot (torque stays on).
+
+        A tripped servo stopped on its own and refuses goals until its Bus Watchdog is
+        written 0. This runs the connect sequence again, which clears every servo's
+        watchdog, sets goal = present, arms the watchdog and restarts the safety filter
+        from the measured pose. A hardware error still needs :meth:`reboot`.
+
+        Raises:
+            ServoFaultError: A servo has a hardware error.
+        """
+        self._require_connected()
+        faults = self.safety.stopped.faults if self.safety.stopped else ()
+        tripped = tuple(f.servo.dxl_id for f in faults if f.kind == "watchdog")
+        self._setup()
+        self.filter.reset(self._state.q)
+        self._event("rearm", tripped, f"Bus Watchdog cleared and re-armed on {list(self.ids)}")
+        log.info("dynamixel: re-armed after a Bus Watchdog trip on %s", list(tripped))
 
     def reboot(self, ids: list[int] | None = None, boot_timeout: float = 2.0) -> None:
         """Reboot servos (default: those in the stop report, else all) and restart them.

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
+import numpy as np
 import serial
 from dynamixel_sdk import (
     COMM_RX_CORRUPT,
@@ -36,6 +37,7 @@ from robodress.hal.dynamixel.registers import (
 from robodress.hal.dynamixel.sdk_layer import (
     SUPPORTED_BAUDS,
     DxlPort,
+    GoalSyncWrite,
     GroupStateRead,
     PortLostError,
     StuffingPacketHandler,
@@ -48,6 +50,7 @@ __all__ = [
     "BusError",
     "DxlPort",
     "DynamixelBus",
+    "GoalSyncWrite",
     "GroupStateRead",
     "PingInfo",
     "PortLostError",
@@ -204,9 +207,19 @@ class DynamixelBus:
 
     def probe(self, dxl_id: int) -> bool:
         """One ping without retries: does ``dxl_id`` answer at all?"""
+        return self.ping_status(dxl_id) is not None
+
+    def ping_status(self, dxl_id: int) -> int | None:
+        """One ping without retries: the status error byte (Alert bit 0x80), None if no reply."""
         with self._transaction():
-            _, result, _ = self.ph.ping(self.port, dxl_id)
-        return result == COMM_SUCCESS
+            _, result, error = self.ph.ping(self.port, dxl_id)
+        return int(error) if result == COMM_SUCCESS else None
+
+    def read_once(self, dxl_id: int, address: int, length: int) -> bytes | None:
+        """One Read without retries: the bytes, or None when no valid reply came."""
+        with self._transaction():
+            data, result, _ = self.ph.readTxRx(self.port, dxl_id, address, length)
+        return bytes(data) if result == COMM_SUCCESS and len(data) == length else None
 
     def read_bytes(self, dxl_id: int, address: int, length: int) -> bytes:
         """Read raw bytes."""
@@ -256,6 +269,17 @@ class DynamixelBus:
                 gsw.changeParam(dxl_id, pack(int(v), size))
         with self._transaction():
             result = gsw.txPacket()
+        if result != COMM_SUCCESS:
+            raise BusError("sync write", None, result)
+
+    def goal_writer(self, address: int, size: int, ids: list[int]) -> GoalSyncWrite:
+        """A reusable Sync Write of one ``size``-byte value per servo of ``ids``."""
+        return GoalSyncWrite(self.port, self.ph, address, size, ids)
+
+    def write_values(self, writer: GoalSyncWrite, values: np.ndarray) -> None:
+        """Send ``values`` (shape (n,), in the writer's id order) with ``writer``; no reply."""
+        with self._transaction():
+            result = writer.write(values)
         if result != COMM_SUCCESS:
             raise BusError("sync write", None, result)
 

@@ -7,9 +7,16 @@ next goal may be written and when the rig must stop:
 - a failed or stale read blocks the next write;
 - ``max_failed_cycles`` consecutive failed cycles give a safe stop;
 - a hardware error on any servo gives an immediate stop, with a report naming
-  the servo, its model and the decoded Hardware Error Status bits;
+  the servo, its model and the decoded Hardware Error Status bits (also when only
+  the Alert bit of a status packet showed it);
+- a tripped Bus Watchdog (the register reads -1: the servo stopped itself after
+  the host fell silent and now refuses goals) gives an immediate stop, with a
+  report naming the servos and how to recover;
 - a temperature or input voltage outside the configured bounds warns first,
   then stops.
+
+Each read arrives as arrays in the order of the servos the layer was built with
+(q order), so the common case, a clean read, costs a few vectorised checks.
 
 A stop latches until :meth:`SafetyLayer.clear` (the backend calls it only after an
 explicit reboot or a new connection).
@@ -19,6 +26,8 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from robodress.errors import HardwareError
 from robodress.hal.dynamixel.registers import decode_hardware_error
@@ -41,8 +50,10 @@ class ServoFault:
 
     Attributes:
         servo: The servo.
-        kind: ``hardware_error``, ``unresponsive``, ``temperature`` or ``voltage``.
-        bits: Hardware Error Status value (0 for other kinds).
+        kind: ``hardware_error``, ``watchdog``, ``unresponsive``, ``temperature`` or
+            ``voltage``.
+        bits: Hardware Error Status value (0 for other kinds, and for a hardware error
+            seen only through the Alert bit when the status could not be read).
         errors: The decoded error names.
         value: The measurement at fault (temperature [C], voltage [V]) or None.
     """
@@ -57,7 +68,14 @@ class ServoFault:
         s = self.servo
         who = f"servo {s.dxl_id} ({s.joint}, {s.model})"
         if self.kind == "hardware_error":
+            if not self.bits:
+                return (f"{who}: hardware error (Alert bit in its status packet; Hardware "
+                        "Error Status not read)")
             return f"{who}: {', '.join(self.errors)} (Hardware Error Status 0x{self.bits:02x})"
+        if self.kind == "watchdog":
+            return (f"{who}: Bus Watchdog tripped (the host was silent longer than the "
+                    "watchdog period; the servo stopped and refuses goals until its Bus "
+                    "Watchdog is cleared: DynamixelBackend.rearm())")
         if self.kind == "unresponsive":
             return f"{who}: does not answer"
         return f"{who}: {self.kind} {self.value:g} out of bounds"
@@ -88,22 +106,29 @@ class ServoFaultError(HardwareError):
 
 @dataclass(frozen=True)
 class ReadOutcome:
-    """One cycle's state read as the safety layer sees it.
+    """One cycle's state read as the safety layer sees it; arrays in the layer's servo order.
 
     Attributes:
         time: When the read finished [s].
         ok: Every servo answered with valid data.
-        hardware_error: id -> Hardware Error Status (nonzero entries matter).
-        temperature: id -> Present Temperature [C].
-        voltage: id -> Present Input Voltage [V].
+        valid: Servos with fresh data this cycle, shape (n,) bool (None: none).
+        hardware_error: Hardware Error Status, shape (n,) (read where ``valid``).
+        temperature: Present Temperature [C], shape (n,).
+        voltage: Present Input Voltage [V], shape (n,).
+        bus_watchdog: Bus Watchdog register, shape (n,) (-1: tripped), or None.
+        alerts: Id -> Hardware Error Status (None: not read) of servos without fresh data
+            whose status packet showed the Alert bit.
         unresponsive: Ids confirmed silent (a probe got no answer).
     """
 
     time: float
     ok: bool
-    hardware_error: dict[int, int] = field(default_factory=dict)
-    temperature: dict[int, float] = field(default_factory=dict)
-    voltage: dict[int, float] = field(default_factory=dict)
+    valid: np.ndarray | None = None
+    hardware_error: np.ndarray | None = None
+    temperature: np.ndarray | None = None
+    voltage: np.ndarray | None = None
+    bus_watchdog: np.ndarray | None = None
+    alerts: dict[int, int | None] = field(default_factory=dict)
     unresponsive: tuple[int, ...] = ()
 
 
@@ -131,7 +156,7 @@ class SafetyLayer:
     """Decides per cycle whether goals may be written and when to stop.
 
     Args:
-        servos: The servos on the bus.
+        servos: The servos on the bus, in the order of every :class:`ReadOutcome`'s arrays.
         limits: The bounds.
         control_dt: Control period [s]; a read older than ``stale_factor * control_dt``
             is stale.
@@ -145,6 +170,7 @@ class SafetyLayer:
         control_dt: float,
         stale_factor: float = 1.25,
     ) -> None:
+        self.order = list(servos)
         self.servos = {s.dxl_id: s for s in servos}
         self.limits = limits
         self.control_dt = control_dt
@@ -170,6 +196,7 @@ class SafetyLayer:
         return now - self.last_ok_read <= self.stale_factor * self.control_dt
 
     def blocked_reason(self, now: float) -> str:
+        """Why :meth:`may_write` is False at ``now`` [s]."""
         if self.stopped is not None:
             return f"stopped: {self.stopped}"
         if not self.last_read_ok:
@@ -179,13 +206,12 @@ class SafetyLayer:
     def on_read(self, r: ReadOutcome) -> Verdict:
         """Judge one cycle's read; a returned stop latches until :meth:`clear`."""
         warnings: list[str] = []
-        hw = [
-            ServoFault(self.servos[i], "hardware_error", bits, decode_hardware_error(bits))
-            for i, bits in sorted(r.hardware_error.items())
-            if bits and i in self.servos
-        ]
+        hw = self._hardware_faults(r)
         if hw:
             return self._stop("hardware error", hw, r.time, warnings)
+        tripped = self._watchdog_faults(r)
+        if tripped:
+            return self._stop("Bus Watchdog tripped", tripped, r.time, warnings)
         bounds = self._bounds(r, warnings)
         if bounds:
             return self._stop("temperature or voltage out of bounds", bounds, r.time, warnings)
@@ -210,25 +236,55 @@ class SafetyLayer:
         self.last_read_ok = False
         return Verdict(self.stopped, tuple(warnings))
 
-    def _bounds(self, r: ReadOutcome, warnings: list[str]) -> list[ServoFault]:
-        lim = self.limits
+    def _flagged(self, r: ReadOutcome, mask: np.ndarray) -> list[int]:
+        """Servo positions where ``mask`` holds and the read was valid."""
+        return np.flatnonzero(mask & r.valid).tolist() if mask.any() else []
+
+    def _hardware_faults(self, r: ReadOutcome) -> list[ServoFault]:
         faults = []
-        for i, temp in sorted(r.temperature.items()):
-            if i not in self.servos:
-                continue
-            if temp >= lim.temperature_stop_c:
-                faults.append(ServoFault(self.servos[i], "temperature", value=temp))
-            elif temp >= lim.temperature_warn_c:
-                self._warn(i, "temperature", f"{temp:g} C (stop at {lim.temperature_stop_c:g})",
+        seen = set()
+        if r.valid is not None and r.hardware_error is not None:
+            for k in self._flagged(r, r.hardware_error != 0):
+                bits = int(r.hardware_error[k])
+                faults.append(ServoFault(self.order[k], "hardware_error", bits,
+                                         decode_hardware_error(bits)))
+                seen.add(self.order[k].dxl_id)
+        for i, bits in sorted(r.alerts.items()):
+            if i in self.servos and i not in seen:
+                faults.append(ServoFault(self.servos[i], "hardware_error", bits or 0,
+                                         decode_hardware_error(bits) if bits else ()))
+        return sorted(faults, key=lambda f: f.servo.dxl_id)
+
+    def _watchdog_faults(self, r: ReadOutcome) -> list[ServoFault]:
+        if r.valid is None or r.bus_watchdog is None:
+            return []
+        return [ServoFault(self.order[k], "watchdog")
+                for k in self._flagged(r, r.bus_watchdog < 0)]
+
+    def _bounds(self, r: ReadOutcome, warnings: list[str]) -> list[ServoFault]:
+        if r.valid is None or r.temperature is None or r.voltage is None:
+            return []
+        lim = self.limits
+        temp, volt, margin = r.temperature, r.voltage, lim.voltage_warn_margin_v
+        near = ((temp >= lim.temperature_warn_c) | (volt < lim.voltage_min_v + margin)
+                | (volt > lim.voltage_max_v - margin))
+        faults = []
+        for k in self._flagged(r, near):
+            s = self.order[k]
+            t = float(temp[k])
+            if t >= lim.temperature_stop_c:
+                faults.append(ServoFault(s, "temperature", value=t))
+            elif t >= lim.temperature_warn_c:
+                self._warn(s.dxl_id, "temperature", f"{t:g} C (stop at {lim.temperature_stop_c:g})",
                            warnings)
-        for i, volt in sorted(r.voltage.items()):
-            if i not in self.servos:
-                continue
-            if not lim.voltage_min_v <= volt <= lim.voltage_max_v:
-                faults.append(ServoFault(self.servos[i], "voltage", value=volt))
-            elif (volt < lim.voltage_min_v + lim.voltage_warn_margin_v
-                  or volt > lim.voltage_max_v - lim.voltage_warn_margin_v):
-                self._warn(i, "voltage", f"{volt:g} V (bounds {lim.voltage_min_v:g}-"
+        for k in self._flagged(r, near):
+            s = self.order[k]
+            v = float(volt[k])
+            if not lim.voltage_min_v <= v <= lim.voltage_max_v:
+                faults.append(ServoFault(s, "voltage", value=v))
+            elif (v < lim.voltage_min_v + lim.voltage_warn_margin_v
+                  or v > lim.voltage_max_v - lim.voltage_warn_margin_v):
+                self._warn(s.dxl_id, "voltage", f"{v:g} V (bounds {lim.voltage_min_v:g}-"
                            f"{lim.voltage_max_v:g})", warnings)
         return faults
 

@@ -5,25 +5,32 @@
   reply is due; a monotonic clock; 4.5 Mbps accepted; a vanished port raises
   :class:`PortLostError`; broadcast ping waits only as long as asked.
 - :class:`StuffingPacketHandler` (``Protocol2PacketHandler``): sends the byte-stuffed
-  packet the SDK computes and then drops.
+  packet the SDK computes and then drops; a table-driven CRC (two bytes per step).
 - :class:`GroupStateRead` (``GroupSyncRead``): keeps every servo's status error byte
   (the Alert bit), takes status packets in any order, and reports which ids are
-  missing instead of returning 0 for them.
+  missing instead of returning 0 for them. The instruction packet the SDK builds
+  on the first read is kept and sent as is afterwards; a Fast Sync Read reply is
+  taken in one piece and checked with one CRC (segment by segment only when broken).
+- :class:`GoalSyncWrite` (``GroupSyncWrite``): a Sync Write of one value per servo
+  from an array, patched into the packet the SDK built on the first write.
 """
 
 from __future__ import annotations
 
 import os
 import select
+import struct
 import termios
 import time
 from pathlib import Path
 
+import numpy as np
 import serial
 from dynamixel_sdk import (
     COMM_RX_TIMEOUT,
     COMM_SUCCESS,
     GroupSyncRead,
+    GroupSyncWrite,
     PortHandler,
     Protocol2PacketHandler,
 )
@@ -75,6 +82,10 @@ class DxlPort(PortHandler):
         port_name: Device path.
         latency_ms: The adapter's latency [ms] (FTDI latency timer; 0 for a pty).
         slack_ms: Added to every timeout [ms] (OS scheduling, the servos' processing).
+
+    Attributes:
+        cap_ms: When set, an upper bound on every packet timeout [ms] (the state reader
+            sets it from the reply times it measured, so a lost reply costs little).
     """
 
     def __init__(self, port_name: str, latency_ms: float = 1.0, slack_ms: float = 1.0) -> None:
@@ -82,6 +93,7 @@ class DxlPort(PortHandler):
         self.latency_ms = latency_ms
         self.slack_ms = slack_ms
         self.window_ms: float | None = None
+        self.cap_ms: float | None = None
 
     def getCurrentTime(self) -> float:  # noqa: N802 - SDK name
         return time.monotonic() * 1000.0
@@ -91,6 +103,8 @@ class DxlPort(PortHandler):
         self.packet_timeout = (
             self.tx_time_per_byte * packet_length + 2.0 * self.latency_ms + self.slack_ms
         )
+        if self.cap_ms is not None:  # a measured bound on the reply time (see StateReader)
+            self.packet_timeout = min(self.packet_timeout, self.cap_ms)
 
     def setPacketTimeoutMillis(self, msec: float) -> None:  # noqa: N802
         if self.window_ms is not None:
@@ -125,6 +139,48 @@ class DxlPort(PortHandler):
         except _PORT_ERRORS as exc:
             raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
 
+    def send(self, packet: bytes) -> None:
+        """Flush what is waiting, then write a ready packet (no copy, no pyserial loop)."""
+        try:
+            self.ser.reset_input_buffer()
+            fd = self.ser.fileno()
+            sent = os.write(fd, packet)
+            while sent < len(packet):  # a full output buffer: wait until it drains
+                select.select([], [fd], [], 0.1)
+                sent += os.write(fd, packet[sent:])
+        except BlockingIOError:
+            raise PortLostError(f"port {self.port_name} does not take data") from None
+        except _PORT_ERRORS as exc:
+            raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
+
+    def receive(self, header: bytes, length: int, deadline_ms: float) -> tuple[bytes, int]:
+        """Bytes until a packet starting with ``header`` is ``length`` long, or the deadline.
+
+        Blocks in ``select`` between arrivals (the SDK would spin on the port).
+
+        Returns:
+            (everything read, index of ``header`` in it or -1).
+        """
+        buf = b""
+        try:
+            fd = self.ser.fileno()
+            while True:
+                start = buf.find(header)
+                if start >= 0 and len(buf) - start >= length:
+                    return buf, start
+                remaining = (deadline_ms - self.getCurrentTime()) * 1e-3
+                if remaining <= 0 or not select.select([fd], [], [], remaining)[0]:
+                    return buf, buf.find(header)
+                try:
+                    chunk = os.read(fd, 4096)
+                except BlockingIOError:
+                    continue
+                if not chunk:
+                    raise PortLostError(f"port {self.port_name} is gone (no data when ready)")
+                buf += chunk
+        except _PORT_ERRORS as exc:
+            raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
+
 
 def _crc_table() -> tuple[int, ...]:
     table = []
@@ -137,20 +193,77 @@ def _crc_table() -> tuple[int, ...]:
 
 
 _CRC_TABLE = _crc_table()
+_CRC_WORDS: list[int] = []
+
+
+def _crc_words() -> list[int]:
+    """CRC of every two-byte word from a zero register (built on first use, ~30 ms)."""
+    if not _CRC_WORDS:
+        t = _CRC_TABLE
+        for w in range(65536):
+            c = t[w >> 8]
+            _CRC_WORDS.append(((c << 8) ^ t[((c >> 8) ^ w) & 0xFF]) & 0xFFFF)
+    return _CRC_WORDS
+
+
+def crc16(data: bytes | bytearray, crc: int = 0) -> int:
+    """Protocol 2.0 CRC-16 (polynomial 0x8005) of ``data``, continuing from ``crc``.
+
+    Two bytes per step: a 16-bit register takes a whole word in one table look-up.
+    """
+    words = _CRC_WORDS or _crc_words()
+    n = len(data)
+    for w in struct.unpack_from(f">{n >> 1}H", data):
+        crc = words[crc ^ w]
+    if n & 1:
+        crc = ((crc << 8) ^ _CRC_TABLE[((crc >> 8) ^ data[n - 1]) & 0xFF]) & 0xFFFF
+    return crc
+
+
+_POSITION_TABLES: dict[int, np.ndarray] = {}
+_POSITIONS = np.arange(1024)
+
+
+def _position_table(length: int) -> np.ndarray:
+    """CRC of byte b at position i of a ``length``-byte message of zeros, shape (length, 256)."""
+    table = np.array(_CRC_TABLE, dtype=np.int64)
+    out = np.empty((length, 256), dtype=np.uint16)
+    crc = table.copy()  # the byte last: its CRC alone
+    out[length - 1] = crc
+    for i in range(length - 2, -1, -1):  # each zero byte after it shifts the register once
+        crc = ((crc << 8) ^ table[crc >> 8]) & 0xFFFF
+        out[i] = crc
+    return out
+
+
+def crc16_fixed(data: bytes | bytearray) -> int:
+    """:func:`crc16` from a zero register, for messages of a length seen again and again.
+
+    The CRC is linear (zero start, no final XOR), so it is the XOR of one table entry
+    per byte: one vectorised look-up instead of a loop. A table per length, built once.
+    """
+    n = len(data)
+    table = _POSITION_TABLES.get(n)
+    if table is None:
+        if n == 0 or n > len(_POSITIONS):
+            return crc16(data)
+        table = _POSITION_TABLES[n] = _position_table(n)
+    return int(np.bitwise_xor.reduce(table[_POSITIONS[:n], np.frombuffer(data, np.uint8)]))
 
 
 class StuffingPacketHandler(Protocol2PacketHandler):
     """Protocol 2.0 handler that sends the byte-stuffed instruction packet.
 
-    It also computes the CRC from a table built once (the SDK rebuilds its table
-    literal on every call) and skips the stuffing pass when there is nothing to stuff.
+    It also computes the CRC two bytes per step from tables built once (the SDK
+    rebuilds its table literal on every call), skips the stuffing pass when there is
+    nothing to stuff, and keeps the last packet sent (:attr:`last_packet`) so callers
+    can send it again without building it.
     """
 
+    last_packet: bytes = b""
+
     def updateCRC(self, crc_accum: int, data_blk_ptr: list[int], data_blk_size: int) -> int:  # noqa: N802
-        table = _CRC_TABLE
-        for b in data_blk_ptr[:data_blk_size]:
-            crc_accum = ((crc_accum << 8) ^ table[((crc_accum >> 8) ^ b) & 0xFF]) & 0xFFFF
-        return crc_accum
+        return crc16(bytes(data_blk_ptr[:data_blk_size]), crc_accum)
 
     def txPacket(self, port: PortHandler, txpacket: list[int]) -> int:  # noqa: N802
         if port.is_using:
@@ -172,6 +285,7 @@ class StuffingPacketHandler(Protocol2PacketHandler):
         packet[total - 2], packet[total - 1] = crc & 0xFF, crc >> 8
         # The callers read the (unstuffed) instruction fields back from txpacket.
         txpacket[PKT_HEADER0:PKT_RESERVED + 1] = packet[PKT_HEADER0:PKT_RESERVED + 1]
+        self.last_packet = bytes(packet[:total])
         port.clearPort()
         if port.writePort(packet[:total]) != total:
             port.is_using = False
@@ -179,12 +293,19 @@ class StuffingPacketHandler(Protocol2PacketHandler):
         return COMM_SUCCESS
 
 
+#: Start of a Fast Sync Read reply: header, reserved, broadcast id (then length, 0x55).
+_FAST_REPLY_HEAD = bytes((0xFF, 0xFF, 0xFD, 0x00, 0xFE))
+_STATUS = 0x55
+
+
 class GroupStateRead(GroupSyncRead):
     """Sync Read / Fast Sync Read that keeps error bytes and names the missing servos.
 
     After :meth:`read`, :attr:`received` maps id -> data bytes, :attr:`errors`
     id -> status error byte, and :attr:`missing` lists the ids without a valid reply
-    (in the order they were asked).
+    (in the order they were asked). A Fast Sync Read also leaves the reply packet in
+    :attr:`reply`, whose first :attr:`n_valid` segments (``error, id, data, CRC``,
+    :attr:`stride` bytes each from byte 8) are intact.
     """
 
     def __init__(
@@ -203,18 +324,101 @@ class GroupStateRead(GroupSyncRead):
         self.ids = list(ids)
         self.fast = fast
         self.per_servo_delay_ms = per_servo_delay_ms
-        self.received: dict[int, bytes] = {}
-        self.errors: dict[int, int] = {}
-        self.missing: list[int] = list(ids)
+        n = len(ids)
+        self.stride = length + 4
+        self.reply_length = 8 + self.stride * n
+        body = 1 + self.stride * n
+        self._head = _FAST_REPLY_HEAD + bytes((body & 0xFF, body >> 8, _STATUS))
+        self._id_bytes = bytes(ids)
+        self._tx: bytes | None = None
+        self.reply = b""
+        self.n_valid = 0
+        self.last_latency_ms = float("nan")
+        self._received: dict[int, bytes] | None = {}
+        self._errors: dict[int, int] = {}
+        self._missing: list[int] = list(ids)
 
+    # --- results ---------------------------------------------------------------------------
+    def _unpack_reply(self) -> None:
+        pkt, stride, size = self.reply, self.stride, self.data_length
+        received, errors = {}, {}
+        for k in range(self.n_valid):
+            at = 8 + k * stride
+            received[self.ids[k]] = pkt[at + 2 : at + 2 + size]
+            errors[self.ids[k]] = pkt[at]
+        self._received, self._errors = received, errors
+
+    @property
+    def received(self) -> dict[int, bytes]:
+        """Data bytes (by id) of the servos that answered."""
+        if self._received is None:
+            self._unpack_reply()
+        return self._received
+
+    @property
+    def errors(self) -> dict[int, int]:
+        """Status error byte (by id; Alert bit 0x80) of the servos that answered."""
+        if self._received is None:
+            self._unpack_reply()
+        return self._errors
+
+    @property
+    def missing(self) -> list[int]:
+        """Ids without a valid reply, in the order asked."""
+        return self.ids[self.n_valid :] if self.fast else self._missing
+
+    # --- the transaction -------------------------------------------------------------------
     def read(self) -> int:
         """One transaction; returns the SDK result (``COMM_SUCCESS`` when no id is missing)."""
-        self.received, self.errors, self.missing = {}, {}, list(self.ids)
-        result = self.fastSyncReadTxPacket() if self.fast else self.txPacket()
+        if not self.fast:
+            return self._read_sync()
+        port = self.port
+        self.reply, self.n_valid, self._received = b"", 0, None
+        if self._tx is None:  # the SDK builds the instruction once; it is sent as is later
+            result = self.fastSyncReadTxPacket()
+            if result != COMM_SUCCESS:
+                return result
+            self._tx = self.ph.last_packet
+        else:
+            port.send(self._tx)
+        sent = port.getCurrentTime()
+        buf, start = port.receive(self._head, self.reply_length, sent + self.capped_timeout_ms)
+        port.is_using = False
+        if start >= 0:
+            self.reply = buf[start : start + self.reply_length]
+            self.n_valid = self._intact_segments(self.reply)
+        if self.n_valid == len(self.ids):
+            self.last_latency_ms = port.getCurrentTime() - sent
+            self.last_result = True
+            return COMM_SUCCESS
+        self.last_result = False
+        return COMM_RX_TIMEOUT
+
+    def _intact_segments(self, pkt: bytes) -> int:
+        """How many leading segments of a Fast Sync Read reply are intact."""
+        n, stride = len(self.ids), self.stride
+        if (len(pkt) == self.reply_length and pkt[9::stride] == self._id_bytes
+                and crc16_fixed(pkt[:-2]) == pkt[-2] | pkt[-1] << 8):
+            return n
+        # A cut-off or corrupted packet: the CRC after each segment runs over the whole
+        # packet so far, so every segment before the damage can still be trusted.
+        crc, at, k = crc16(pkt[:8]), 8, 0
+        while k < n and at + stride <= len(pkt) and pkt[at + 1] == self.ids[k]:
+            end = at + stride
+            crc = crc16(pkt[at : end - 2], crc)
+            if crc != pkt[end - 2] | pkt[end - 1] << 8:
+                break
+            crc = crc16(pkt[end - 2 : end], crc)
+            k, at = k + 1, end
+        return k
+
+    def _read_sync(self) -> int:
+        self._received, self._errors, self._missing = {}, {}, list(self.ids)
+        result = self.txPacket()
         if result != COMM_SUCCESS:
             return result
-        self.port.packet_timeout = self.timeout_ms
-        return self.fastSyncReadRxPacket() if self.fast else self.rxPacket()
+        self.port.packet_timeout = self.capped_timeout_ms
+        return self.rxPacket()
 
     @property
     def timeout_ms(self) -> float:
@@ -224,6 +428,12 @@ class GroupStateRead(GroupSyncRead):
         port = self.port
         return (reply_bytes * port.tx_time_per_byte + n * self.per_servo_delay_ms
                 + 2.0 * port.latency_ms + port.slack_ms)
+
+    @property
+    def capped_timeout_ms(self) -> float:
+        """:attr:`timeout_ms`, at most the port's measured cap when it has one [ms]."""
+        cap = self.port.cap_ms
+        return self.timeout_ms if cap is None else min(self.timeout_ms, cap)
 
     def rxPacket(self) -> int:  # noqa: N802
         self.last_result = False
@@ -235,37 +445,63 @@ class GroupStateRead(GroupSyncRead):
                 dxl_id = rx[PKT_ID]
                 n = (rx[PKT_LENGTH_L] | rx[PKT_LENGTH_H] << 8) - 4
                 if dxl_id in pending and n == self.data_length:
-                    self._keep(dxl_id, rx[8], rx[9 : 9 + n])
+                    self._received[dxl_id] = bytes(rx[9 : 9 + n])
+                    self._errors[dxl_id] = int(rx[8])
                     pending.remove(dxl_id)
                 continue
             if self.port.getCurrentTime() >= deadline:
                 break
-        return self._finish(pending)
-
-    def fastSyncReadRxPacket(self) -> int:  # noqa: N802
-        self.last_result = False
-        rx, result = self.ph.rxPacket(self.port, True)
-        n, idx = self.data_length, 8
-        pending = list(self.ids)
-        for expected in self.ids:
-            seg_end = idx + n + 4
-            if len(rx) < seg_end or rx[idx + 1] != expected:
-                break
-            if result != COMM_SUCCESS:  # a cut-off packet: trust only segments whose CRC holds
-                crc = rx[seg_end - 2] | rx[seg_end - 1] << 8
-                if self.ph.updateCRC(0, rx, seg_end - 2) != crc:
-                    break
-            self._keep(expected, rx[idx], rx[idx + 2 : idx + 2 + n])
-            pending.remove(expected)
-            idx = seg_end
-        return self._finish(pending)
-
-    def _keep(self, dxl_id: int, error: int, data: list[int]) -> None:
-        self.received[dxl_id] = bytes(data)
-        self.errors[dxl_id] = int(error)
-        self.data_dict[dxl_id] = bytearray(data)
-
-    def _finish(self, pending: list[int]) -> int:
-        self.missing = pending
+        self._missing = pending
         self.last_result = not pending
         return COMM_SUCCESS if not pending else COMM_RX_TIMEOUT
+
+
+class GoalSyncWrite(GroupSyncWrite):
+    """A Sync Write of one ``size``-byte value per servo of ``ids``, from an array.
+
+    The first write goes through the SDK (which builds the packet); later writes
+    patch the values and the CRC into that packet and send it. A packet that would
+    need byte stuffing goes through the SDK again.
+    """
+
+    def __init__(self, port: DxlPort, ph: StuffingPacketHandler, address: int, size: int,
+                 ids: list[int]) -> None:
+        super().__init__(port, ph, address, size)
+        self.ids = list(ids)
+        self._params = np.zeros((len(ids), 1 + size), dtype=np.uint8)
+        self._params[:, 0] = ids
+        self._dtype = np.dtype(f"<u{size}")
+        self._mask = (1 << (8 * size)) - 1
+        self._template: bytearray | None = None
+        self._tail = b""
+        self._crc_head = 0  # CRC of the header followed by zeros in place of the parameters
+
+    def write(self, values: np.ndarray) -> int:
+        """Send ``values`` (shape (n,), in ``ids`` order); returns the SDK result."""
+        raw = (np.asarray(values, dtype=np.int64) & self._mask).astype(self._dtype)
+        self._params[:, 1:] = raw.view(np.uint8).reshape(len(self.ids), self.data_length)
+        body = self._params.tobytes()
+        pkt = self._template
+        if pkt is None or (self._tail + body).find(b"\xff\xff\xfd") >= 0:
+            return self._write_through_sdk(raw)
+        pkt[12:-2] = body
+        crc = self._crc_head ^ crc16_fixed(body)  # linear: CRC(head + body) splits in two
+        pkt[-2], pkt[-1] = crc & 0xFF, crc >> 8
+        self.port.send(pkt)
+        return COMM_SUCCESS
+
+    def _write_through_sdk(self, raw: np.ndarray) -> int:
+        size = self.data_length
+        for dxl_id, v in zip(self.ids, raw.tolist()):
+            data = [(v >> (8 * b)) & 0xFF for b in range(size)]
+            if dxl_id in self.data_dict:
+                self.changeParam(dxl_id, data)
+            else:
+                self.addParam(dxl_id, data)
+        result = self.txPacket()
+        sent = self.ph.last_packet
+        if result == COMM_SUCCESS and len(sent) == 14 + len(self.ids) * (1 + size):
+            self._template = bytearray(sent)  # unstuffed: reusable
+            self._tail = sent[10:12]  # the bytes before the values, for the stuffing check
+            self._crc_head = crc16(bytes(len(sent) - 14), crc16(sent[:12]))
+        return result

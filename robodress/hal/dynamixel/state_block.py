@@ -1,11 +1,16 @@
 """Where the per-cycle state lives in the servos' memory, so one group read fetches it (pure).
 
 The state is Present Position, Present Velocity, Present Current (Load on the
-XL430), Hardware Error Status, Present Temperature, Present Input Voltage and
-Realtime Tick. Hardware Error Status (70) is far from the others (120-146), so
-by default each servo's Indirect Addresses map the 16 bytes next to each other
-at Indirect Data 1; models without indirect addressing are read as one
-contiguous block from 70 to 146 instead (77 bytes per servo).
+XL430), Hardware Error Status, Present Temperature, Present Input Voltage,
+Realtime Tick and Bus Watchdog (-1 once the servo's watchdog has tripped: it then
+refuses goals). Hardware Error Status (70) and Bus Watchdog (98) are far from the
+others (120-146), so by default each servo's Indirect Addresses map the 17 bytes
+next to each other at Indirect Data 1; models without indirect addressing are read
+as one contiguous block from 70 to 146 instead (77 bytes per servo).
+
+:meth:`StateLayout.unpack_rows` decodes many servos' blocks with one precompiled
+struct into an integer array, one row per servo and one column per field
+(:attr:`StateLayout.columns`).
 """
 
 from __future__ import annotations
@@ -13,6 +18,8 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from functools import cached_property
+
+import numpy as np
 
 from robodress.errors import ConfigError
 from robodress.hal.dynamixel.registers import ControlTable, Register
@@ -29,6 +36,7 @@ STATE_FIELDS: tuple[tuple[str, tuple[Register, ...]], ...] = (
     ("temperature", (Register.PRESENT_TEMPERATURE,)),
     ("voltage", (Register.PRESENT_INPUT_VOLTAGE,)),
     ("tick", (Register.REALTIME_TICK,)),
+    ("bus_watchdog", (Register.BUS_WATCHDOG,)),
 )
 
 
@@ -73,6 +81,33 @@ class StateLayout:
         """Field values from one servo's block (signed where the register is)."""
         st, names = self._struct
         return dict(zip(names, st.unpack_from(data)))
+
+    @cached_property
+    def columns(self) -> dict[str, int]:
+        """Field name -> its column in :meth:`unpack_rows` (fields in block order)."""
+        return {name: k for k, name in enumerate(self._struct[1])}
+
+    @cached_property
+    def _rows(self) -> dict[tuple[int, int, int], struct.Struct]:
+        return {}
+
+    def unpack_rows(self, data: bytes, offset: int, stride: int, count: int) -> np.ndarray:
+        """Decode ``count`` blocks, the k-th at ``offset + k * stride`` in ``data``.
+
+        Returns:
+            Field values, shape (count, len(columns)), int64 (signed where the register is).
+        """
+        key = (offset, stride, count)
+        st = self._rows.get(key)
+        if st is None:
+            row_fmt = self._struct[0].format.lstrip("<")
+            row = row_fmt + "x" * (self.size - struct.calcsize("<" + row_fmt))
+            gap = "x" * (stride - self.size)
+            fmt = "x" * offset + row + (gap + row) * (count - 1) if count else ""
+            st = struct.Struct("<" + fmt)
+            self._rows[key] = st
+        values = np.array(st.unpack_from(data), dtype=np.int64)
+        return values.reshape(count, len(self.columns))
 
 
 def _field_register(table: ControlTable, candidates: tuple[Register, ...]) -> Register:

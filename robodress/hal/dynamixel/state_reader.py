@@ -1,25 +1,44 @@
-"""One control cycle's state read: retries within the tick, late replies, silent servos.
+"""One control cycle's state read: retries within the tick, late replies, silent servos, alerts.
 
 A (Fast) Sync Read of the state block from every servo; the servos whose data
-is missing are read again while the tick leaves time. A reply whose Realtime
-Tick lags the host clock by half a period or more is a late answer to an earlier
-read and is dropped. After a failed attempt the first missing servo is pinged
-once, to tell a lost reply from a servo that stopped answering.
+is missing are read again (up to ``retries`` times) while the tick leaves time
+for one more group read. A reply whose Realtime Tick lags the host clock by half
+a period or more is a late answer to an earlier read and is dropped.
+
+After a failed attempt the first missing servo is pinged once, to tell a lost
+reply from a servo that stopped answering (a silent servo cuts a Fast Sync Read
+reply where it sits in the chain). When the group reads are spent and servos are
+still missing, the time left before the deadline goes to pings of those servos:
+a ping is the cheapest transaction there is, and every status packet carries the
+Alert bit (0x80) of a servo with a hardware error, so a hardware error is seen in
+the cycle it happened even when no state came through. A servo that shows the
+Alert bit gets a 1-byte read of its Hardware Error Status when time still allows.
+
+Timeouts follow the reply times measured on this bus: once enough group reads have
+completed, every packet timeout is capped at twice the slowest recent reply plus
+0.5 ms (never above the timeout computed from the wire and the port's latency), so
+a lost reply costs about what an answered one takes instead of the worst case.
 """
 
 from __future__ import annotations
 
 import logging
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from robodress.hal.dynamixel.bus import DynamixelBus, GroupStateRead
+from robodress.hal.dynamixel.registers import ALERT_BIT
 from robodress.hal.dynamixel.state_block import StateLayout
 
 log = logging.getLogger(__name__)
 
 #: Realtime Tick wraps at this many ms.
 TICK_WRAP = 32768
+#: Completed group reads needed before their times cap the timeouts.
+MIN_LATENCY_SAMPLES = 8
 
 
 @dataclass(frozen=True)
@@ -27,19 +46,24 @@ class CycleRead:
     """What one cycle's read got.
 
     Attributes:
-        values: id -> decoded state fields, for the servos with fresh data.
+        values: Decoded state fields, shape (n, len(layout.columns)), int64, rows in the
+            reader's id order; rows without fresh data are zero.
+        valid: Rows with fresh data, shape (n,) bool.
         started: When the read began [s].
+        alerts: Id -> Hardware Error Status (None when it could not be read) of servos
+            without fresh data whose status packet showed the Alert bit.
         unresponsive: Ids that did not answer a ping this cycle.
         newly_silent: Those of them that were answering before.
     """
 
-    values: dict[int, dict[str, int]]
+    values: np.ndarray
+    valid: np.ndarray
     started: float
+    alerts: dict[int, int | None] = field(default_factory=dict)
     unresponsive: tuple[int, ...] = ()
     newly_silent: tuple[int, ...] = ()
 
 
-@dataclass
 class StateReader:
     """Reads the state block of ``ids`` once per cycle (see the module docstring).
 
@@ -48,72 +72,154 @@ class StateReader:
         ids: Servo ids in q order.
         layout: Where the state lives.
         fast: Use Fast Sync Read.
-        retries: Extra attempts within a tick.
+        retries: Extra group reads within a tick.
         control_dt: Control period [s] (the staleness bound is half of it).
         clock: Monotonic clock [s].
+        hardware_error_address: Address of Hardware Error Status (read after an alert).
     """
 
-    bus: DynamixelBus
-    ids: list[int]
-    layout: StateLayout
-    fast: bool
-    retries: int
-    control_dt: float
-    clock: Callable[[], float]
-    _readers: dict[tuple[int, ...], GroupStateRead] = field(default_factory=dict)
-    _sampled: dict[int, tuple[float, int]] = field(default_factory=dict)
-    _silent: set[int] = field(default_factory=set)
+    def __init__(
+        self,
+        bus: DynamixelBus,
+        ids: list[int],
+        layout: StateLayout,
+        fast: bool,
+        retries: int,
+        control_dt: float,
+        clock: Callable[[], float],
+        hardware_error_address: int = 70,
+    ) -> None:
+        self.bus, self.ids, self.layout, self.fast = bus, list(ids), layout, fast
+        self.retries, self.control_dt, self.clock = retries, control_dt, clock
+        self.hardware_error_address = hardware_error_address
+        n = len(self.ids)
+        self._position = {i: k for k, i in enumerate(self.ids)}
+        self._readers: dict[tuple[int, ...], tuple[GroupStateRead, np.ndarray]] = {}
+        self._t_last = np.full(n, np.nan)  # when each servo's last fresh sample was read [s]
+        self._tick_last = np.zeros(n, dtype=np.int64)
+        self._tick_col = layout.columns["tick"]
+        self._stale_ms = 500.0 * control_dt
+        self._silent: set[int] = set()
+        self.latencies_ms: deque[float] = deque(maxlen=100)
 
-    def _reader(self, ids: tuple[int, ...]) -> GroupStateRead:
-        if ids not in self._readers:
-            self._readers[ids] = self.bus.group_reader(
-                self.layout.address, self.layout.size, list(ids), self.fast)
-        return self._readers[ids]
+    def _reader(self, ids: tuple[int, ...]) -> tuple[GroupStateRead, np.ndarray]:
+        entry = self._readers.get(ids)
+        if entry is None:
+            reader = self.bus.group_reader(self.layout.address, self.layout.size, list(ids),
+                                           self.fast)
+            entry = reader, np.array([self._position[i] for i in ids], dtype=np.intp)
+            self._readers[ids] = entry
+        return entry
+
+    def timeout_cap_ms(self) -> float | None:
+        """The measured bound on packet timeouts [ms], or None before enough replies."""
+        if len(self.latencies_ms) < MIN_LATENCY_SAMPLES:
+            return None
+        return max(2.0 * self.bus.port.latency_ms, 2.0 * max(self.latencies_ms) + 0.5)
 
     def read(self, deadline: float, probe: bool = True) -> CycleRead:
         """Read every servo, retrying the missing ones until ``deadline`` [s]."""
-        values: dict[int, dict[str, int]] = {}
-        read_at: dict[int, float] = {}
         started = self.clock()
+        n = len(self.ids)
+        values = np.zeros((n, len(self.layout.columns)), dtype=np.int64)
+        valid = np.zeros(n, dtype=bool)
+        read_at = np.zeros(n)
+        port = self.bus.port
+        port.cap_ms = cap = self.timeout_cap_ms()
         unresponsive: list[int] = []
-        probed: set[int] = set()
-        reader = self._reader(tuple(self.ids))
-        pending = list(self.ids)
-        for _attempt in range(self.retries + 1):
-            t0 = self.clock()
-            self.bus.group_read(reader)
-            for i, data in reader.received.items():
-                v = self.layout.decode(data)
-                if not self._is_stale(i, v["tick"], t0):
-                    values[i], read_at[i] = v, t0
-            pending = [i for i in self.ids if i not in values]
-            if not pending:
-                break
-            # A servo that stops answering cuts the chain there: ping the first one missing
-            # (a lost reply costs one quick ping; a silent servo is named this cycle).
-            if probe and pending[0] not in probed:
-                probed.add(pending[0])
-                unresponsive += self._probe(pending[0])
-            reader = self._reader(tuple(pending))
-            if self.clock() + 1e-3 * reader.timeout_ms > deadline:
-                break
+        alerts: dict[int, int | None] = {}
+        answered: set[int] = set()
+        pending = self.ids
+        try:
+            for attempt in range(self.retries + 1):
+                reader, where = self._reader(tuple(pending))
+                t0 = self.clock()
+                self.bus.group_read(reader)
+                if len(pending) == n and not reader.missing:
+                    self.latencies_ms.append((self.clock() - t0) * 1e3)
+                rows, got = self._decode(reader, where)
+                if len(got):
+                    fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
+                    got, rows = got[fresh], rows[fresh]
+                    values[got], valid[got], read_at[got] = rows, True, t0
+                if valid.all():
+                    break
+                pending = [self.ids[k] for k in np.flatnonzero(~valid)]
+                # A servo that stops answering cuts the chain there: ping the first one
+                # missing (a lost reply costs one quick ping; a silent servo is named now).
+                first = pending[0]
+                if probe and first not in answered and first not in unresponsive:
+                    self._ping(first, answered, alerts, unresponsive, mark_silent=True)
+                if attempt == self.retries:
+                    break
+                timeout = self._reader(tuple(pending))[0].timeout_ms
+                if self.clock() + 1e-3 * (timeout if cap is None else min(timeout, cap)) > deadline:
+                    break
+            if probe and not valid.all():
+                self._check_alerts(pending, deadline, answered, alerts, unresponsive)
+        finally:
+            port.cap_ms = None
         newly = tuple(i for i in unresponsive if i not in self._silent)
         self._silent.update(unresponsive)
-        for i, v in values.items():
-            self._silent.discard(i)
-            self._sampled[i] = (read_at[i], v["tick"])
-        if pending:
+        if self._silent:
+            self._silent.difference_update(self.ids[k] for k in np.flatnonzero(valid))
+        self._t_last[valid] = read_at[valid]
+        self._tick_last[valid] = values[valid, self._tick_col]
+        if not valid.all():
             log.debug("state read at %.4f: no valid data from %s", started, pending)
-        return CycleRead(values, started, tuple(unresponsive), newly)
+        return CycleRead(values, valid, started, alerts, tuple(unresponsive), newly)
 
-    def _is_stale(self, dxl_id: int, tick: int, t_read: float) -> bool:
-        """True when a reply's Realtime Tick lags the host clock by half a period or more."""
-        last = self._sampled.get(dxl_id)
-        if last is None:
+    def _decode(self, reader: GroupStateRead, where: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, their positions in q order) of the servos ``reader`` got data from."""
+        if reader.fast:
+            m = reader.n_valid
+            return self.layout.unpack_rows(reader.reply, 10, reader.stride, m), where[:m]
+        received = reader.received
+        got = [k for k, i in enumerate(reader.ids) if i in received]
+        data = b"".join(received[reader.ids[k]] for k in got)
+        size = self.layout.size
+        return self.layout.unpack_rows(data, 0, size, len(got)), where[got]
+
+    def _is_stale(self, where: np.ndarray, ticks: np.ndarray, t_read: float) -> np.ndarray:
+        """True where a reply's Realtime Tick lags the host clock by half a period or more."""
+        advance_ms = (ticks - self._tick_last[where]) % TICK_WRAP
+        with np.errstate(invalid="ignore"):  # never sampled: NaN compares False
+            return advance_ms < (t_read - self._t_last[where]) * 1000.0 - self._stale_ms
+
+    def _ping(self, dxl_id: int, answered: set[int], alerts: dict[int, int | None],
+              unresponsive: list[int], mark_silent: bool = False) -> bool:
+        """Ping one servo; note an answer, an alert or (``mark_silent``) the silence.
+
+        Returns:
+            True if it answered.
+        """
+        status = self.bus.ping_status(dxl_id)
+        if status is None:
+            if mark_silent:
+                unresponsive.append(dxl_id)
             return False
-        t_last, tick_last = last
-        advance_ms = (tick - tick_last) % TICK_WRAP
-        return advance_ms < (t_read - t_last) * 1000.0 - 500.0 * self.control_dt
+        answered.add(dxl_id)
+        if status & ALERT_BIT:
+            alerts.setdefault(dxl_id, None)
+        return True
 
-    def _probe(self, dxl_id: int) -> list[int]:
-        return [] if self.bus.probe(dxl_id) else [dxl_id]
+    def _ping_cost_s(self) -> float:
+        port = self.bus.port
+        model = 14 * port.tx_time_per_byte + 2.0 * port.latency_ms + port.slack_ms
+        return 1e-3 * (model if port.cap_ms is None else min(model, port.cap_ms))
+
+    def _check_alerts(self, pending: list[int], deadline: float, answered: set[int],
+                      alerts: dict[int, int | None], unresponsive: list[int]) -> None:
+        """Ping the servos still missing while time allows; read the status of any alert."""
+        todo = [i for i in pending if i not in answered and i not in unresponsive]
+        cost = self._ping_cost_s()
+        while todo and self.clock() + cost <= deadline:
+            i = todo.pop(0)
+            if not self._ping(i, answered, alerts, unresponsive):
+                todo.append(i)  # a lost reply: ask again later while time allows
+        for i in [i for i, bits in alerts.items() if bits is None]:
+            if self.clock() + cost > deadline:
+                break
+            data = self.bus.read_once(i, self.hardware_error_address, 1)
+            if data is not None:
+                alerts[i] = data[0]
