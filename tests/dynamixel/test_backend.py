@@ -303,6 +303,41 @@ def test_the_watchdog_stops_the_servos_when_the_host_process_dies(rig, ref_confi
         assert emu.get(14, "Present Position") == p1 and emu.get(14, "Torque Enable") == 1
 
 
+def test_a_bus_watchdog_trip_is_reported_not_ignored_and_rearm_recovers(make, rig):
+    be, emu = make()
+    with be:
+        q = be.read_state().q
+        j = rig.joint_index("r_elbow")
+        for _ in range(3):
+            be.send_positions(q)
+            be.wait_for_tick()
+        time.sleep(0.15)  # the host falls silent for longer than the 100 ms watchdog
+        assert emu.get(14, "Bus Watchdog") == -1
+        rejected = emu.stats()["rejected_writes"]
+        with pytest.raises(ServoFaultError) as info:
+            be.wait_for_tick()
+        text = str(info.value)
+        assert "Bus Watchdog tripped" in text and "rearm()" in text
+        assert "servo 14 (r_elbow, XM430-W350): Bus Watchdog tripped (reads -1)" in text
+        assert {f.kind for f in be.stop_report.faults} == {"watchdog"}
+        with pytest.raises(ServoFaultError):  # no goal goes out to servos that ignore it
+            be.send_positions(q)
+        emu.sync()
+        assert emu.stats()["rejected_writes"] - rejected <= len(be.ids)  # the stop's hold only
+        be.rearm()
+        assert be.stop_report is None and emu.get(14, "Bus Watchdog") == 5
+        assert be.events[-1].kind == "rearm" and 14 in be.events[-1].ids
+        goal_before, rejected = emu.get(14, "Goal Position"), emu.stats()["rejected_writes"]
+        target = be.read_state().q.copy()
+        target[j] += 0.05
+        for _ in range(10):
+            assert not be.send_positions(target).held
+            be.wait_for_tick()
+        emu.sync()
+        assert emu.get(14, "Goal Position") - goal_before > 10  # goals are taken again
+        assert emu.stats()["rejected_writes"] == rejected
+
+
 def test_fast_sync_read_falls_back_and_block_reads_work(make, rig, tmp_path, ref_config):
     be, emu = make(variant(tmp_path, state_read="block"))
     emu.set_firmware(11, 44)

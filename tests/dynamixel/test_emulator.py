@@ -151,8 +151,27 @@ def test_bus_watchdog_stops_a_servo_whose_host_falls_silent(sdk, chain3):
     assert chain3.get(2, "Bus Watchdog") == -1
     assert 1000 < pos < 1000 + 313 * 0.2  # stopped ~0.1 s after the last packet
     assert ph.write4ByteTxRx(port, 2, 116, 1500)[1] == 4  # goals refused until cleared
+    assert ph.write4ByteTxRx(port, 2, 104, 10)[1] == 4  # Goal Velocity too
+    assert ph.write2ByteTxRx(port, 2, 100, 50)[1] == 4  # and Goal PWM
+    assert ph.write1ByteTxRx(port, 2, 98, 0xFF)[1] == 4  # the host cannot write -1
+    assert ph.read1ByteTxRx(port, 2, 98)[0] == 0xFF  # still tripped
+    assert ph.write4ByteTxRx(port, 2, 112, 30) == (COMM_SUCCESS, 0)  # non-goal RAM: fine
     assert ph.write1ByteTxRx(port, 2, 98, 0) == (COMM_SUCCESS, 0)
     assert ph.write4ByteTxRx(port, 2, 116, 1500) == (COMM_SUCCESS, 0)
+
+
+def test_bus_watchdog_sleeps_with_torque_off_and_is_fed_by_any_instruction(sdk, chain3):
+    port, ph = sdk
+    ph.write1ByteTxRx(port, 2, 98, 5)  # 100 ms, torque off: the watchdog does not run
+    time.sleep(0.15)
+    assert chain3.get(2, "Bus Watchdog") == 5
+    ph.write1ByteTxRx(port, 2, 64, 1)
+    for _ in range(4):  # reads every 50 ms keep it fed
+        time.sleep(0.05)
+        assert ph.read4ByteTxRx(port, 2, 132)[1] == COMM_SUCCESS
+    assert chain3.get(2, "Bus Watchdog") == 5
+    time.sleep(0.15)
+    assert chain3.get(2, "Bus Watchdog") == -1
 
 
 def test_servo_answers_only_at_its_baud_rate():

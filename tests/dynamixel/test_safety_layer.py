@@ -91,10 +91,10 @@ def test_a_hardware_error_seen_only_through_the_alert_bit_stops(layer):
 
 def test_a_tripped_bus_watchdog_stops_with_a_report(layer):
     v = layer.on_read(ok(1.0, bus_watchdog=(5, -1)))
-    assert v.stop is not None and v.stop.reason == "Bus Watchdog tripped"
+    assert v.stop is not None and v.stop.reason.startswith("Bus Watchdog tripped")
     assert [f.kind for f in v.stop.faults] == ["watchdog"]
     text = str(ServoFaultError(v.stop))
-    assert "servo 4 (l_elbow, XM430-W350): Bus Watchdog tripped" in text
+    assert "servo 4 (l_elbow, XM430-W350): Bus Watchdog tripped (reads -1)" in text
     assert "rearm()" in text
 
 

@@ -34,6 +34,13 @@ from robodress.hal.dynamixel.registers import decode_hardware_error
 
 log = logging.getLogger(__name__)
 
+#: The reason of a stop for a tripped Bus Watchdog.
+WATCHDOG_TRIPPED = (
+    "Bus Watchdog tripped (the host was silent longer than the watchdog period): those "
+    "servos stopped and refuse goals until it is cleared; recover with "
+    "DynamixelBackend.rearm()"
+)
+
 
 @dataclass(frozen=True)
 class ServoInfo:
@@ -73,9 +80,7 @@ class ServoFault:
                         "Error Status not read)")
             return f"{who}: {', '.join(self.errors)} (Hardware Error Status 0x{self.bits:02x})"
         if self.kind == "watchdog":
-            return (f"{who}: Bus Watchdog tripped (the host was silent longer than the "
-                    "watchdog period; the servo stopped and refuses goals until its Bus "
-                    "Watchdog is cleared: DynamixelBackend.rearm())")
+            return f"{who}: Bus Watchdog tripped (reads -1)"
         if self.kind == "unresponsive":
             return f"{who}: does not answer"
         return f"{who}: {self.kind} {self.value:g} out of bounds"
@@ -211,7 +216,7 @@ class SafetyLayer:
             return self._stop("hardware error", hw, r.time, warnings)
         tripped = self._watchdog_faults(r)
         if tripped:
-            return self._stop("Bus Watchdog tripped", tripped, r.time, warnings)
+            return self._stop(WATCHDOG_TRIPPED, tripped, r.time, warnings)
         bounds = self._bounds(r, warnings)
         if bounds:
             return self._stop("temperature or voltage out of bounds", bounds, r.time, warnings)

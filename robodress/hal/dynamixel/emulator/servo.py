@@ -6,8 +6,11 @@ costs nothing. Behaviour follows the ROBOTIS e-manual for the X series: EEPROM
 items (below Torque Enable) are locked while torque is on (Access Error 7),
 Hardware Error Status sets the Alert bit in every status packet and the errors
 named in Shutdown switch torque off, the Bus Watchdog stops the servo when the
-host falls silent, reboot restores the RAM area, and motion runs toward the
-goal at Profile Velocity (and Profile Acceleration when set).
+host falls silent (with torque on, longer than its value x 20 ms since the last
+instruction to this servo): it then reads -1 and every goal write (PWM, current,
+velocity, position) fails with a Data Range Error until the host writes it 0;
+reboot restores the RAM area, and motion runs toward the goal at Profile
+Velocity (and Profile Acceleration when set).
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ _POSITION_MODES = (
     OPERATING_MODES["extended_position"],
     OPERATING_MODES["current_based_position"],
 )
+
+#: Goal values a tripped Bus Watchdog refuses (Data Range Error) until it is written 0.
+_GOALS = ("Goal PWM", "Goal Current", "Goal Velocity", "Goal Position")
 
 FAULT_BITS = {
     "input_voltage": 1 << 0,
@@ -333,9 +339,9 @@ class EmulatedServo:
                 return ERR_DATA_RANGE
             if name == "Torque Enable" and v and self.get(Register.HARDWARE_ERROR_STATUS):
                 return ERR_RESULT_FAIL
+            if name in _GOALS and self.get(Register.BUS_WATCHDOG) < 0:
+                return ERR_DATA_RANGE  # a tripped watchdog refuses goals until it is cleared
             if name == "Goal Position":
-                if self.get(Register.BUS_WATCHDOG) < 0:
-                    return ERR_DATA_RANGE
                 if self.get(Register.OPERATING_MODE) == OPERATING_MODES["position"]:
                     lo = self.get(Register.MIN_POSITION_LIMIT)
                     hi = self.get(Register.MAX_POSITION_LIMIT)
