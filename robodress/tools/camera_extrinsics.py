@@ -49,7 +49,7 @@ from robodress.perception.extrinsics import (
 )
 from robodress.tools.common import EXIT_OK, EXIT_PROBLEM, confirm, emit_json, run_tool
 
-#: Grabs one colour image and its intrinsics: (rgb (h, w, 3) uint8, K (3, 3)).
+#: Grabs one colour image and its intrinsics, quickly: (rgb (h, w, 3) uint8, K (3, 3)).
 Grab = Callable[[], tuple[np.ndarray, np.ndarray]]
 
 
@@ -172,11 +172,13 @@ def move_to(
     backend: Backend, q_goal: np.ndarray, joints: Sequence[int], rng: np.random.Generator,
     tol: float = 0.02, timeout_s: float = 10.0,
 ) -> np.ndarray:
-    """Move ``joints`` to ``q_goal`` on a planned, timed, collision-free path; measured q.
+    """Move ``joints`` to their ``q_goal`` values on a planned, timed, collision-free path.
 
-    The trajectory (:func:`robodress.planning.planner.plan_trajectory`, within the
-    backend's limits) is sent tick by tick, then the goal is held until every joint is
-    within ``tol`` [rad] or ``timeout_s`` [s] passes.
+    The other joints hold their last command. The trajectory
+    (:func:`robodress.planning.planner.plan_trajectory`, within the backend's limits;
+    5-12 ms for these moves, well inside the servos' 100 ms Bus Watchdog) is sent tick by
+    tick; then the goal is held until every joint is within ``tol`` [rad] or
+    ``timeout_s`` [s] passes. Returns the measured q.
 
     Raises:
         PlanningError: No collision-free path. HardwareError: The goal is not reached.
@@ -184,18 +186,21 @@ def move_to(
     from robodress.planning.planner import plan_trajectory
 
     q_start = backend.filter.hold()
-    traj, _ = plan_trajectory(backend.rig, q_start, q_goal, backend.limits, rng,
-                              joints=np.asarray(joints), dt=backend.control_dt)
+    joints = np.asarray(joints, dtype=int)
+    goal = q_start.copy()  # the other joints hold their last command
+    goal[joints] = np.asarray(q_goal, float)[joints]
+    traj, _ = plan_trajectory(backend.rig, q_start, goal, backend.limits, rng, joints=joints,
+                              dt=backend.control_dt)
     for q in traj.q[1:]:
         backend.send_positions(q)
         backend.wait_for_tick()
     for _ in range(int(np.ceil(timeout_s / backend.control_dt))):
         q = backend.read_state().q
-        if np.max(np.abs(q - q_goal)) < tol:
+        if np.max(np.abs(q - goal)) < tol:
             return q
-        backend.send_positions(q_goal)
+        backend.send_positions(goal)
         backend.wait_for_tick()
-    off = np.abs(backend.read_state().q - q_goal)
+    off = np.abs(backend.read_state().q - goal)
     worst = [backend.rig.joint_names[i] for i in np.flatnonzero(off >= tol)]
     raise HardwareError(
         f"pose not reached within {timeout_s:g} s: {worst} off by {off.max():.3f} rad"
@@ -213,31 +218,84 @@ def take_samples(
     settle_s: float = 0.5,
     say: Callable[[str], None] = lambda _: None,
 ) -> tuple[list[Sample], np.ndarray]:
-    """Visit every target, settle, grab an image, detect; the samples and the last K."""
-    samples, K = [], np.eye(3)
+    """Visit every target, settle, grab an image; then detect the marker in every image.
+
+    ``grab`` runs between two ticks and must return well within the servos' Bus Watchdog
+    (a queued camera frame); the detections (tens of ms each) wait until the arm has
+    visited every pose. Returns the samples and the last image's K.
+    """
+    shots = []
     chain = backend.rig.effector(effector).chain
     for i, q_goal in enumerate(targets):
         move_to(backend, q_goal, chain, rng)
         for _ in range(max(1, int(round(settle_s / backend.control_dt)))):
-            backend.send_positions(q_goal)
+            backend.send_positions(backend.filter.q_cmd)
             backend.wait_for_tick()
         q = backend.read_state().q
         image, K = grab()
+        shots.append((q, image, K))
+        say(f"  pose {i} reached")
+    samples = []
+    for i, (q, image, K) in enumerate(shots):
         det = detect_marker(image, K, marker)
         fk = kin.body_pose(q, marker.body)
         samples.append(Sample(q, make_transform(fk.R_world_site, fk.p_world), det))
         say(f"  pose {i}: " + (f"marker seen, PnP {det.reprojection_px:.2f} px"
                                if det else "marker NOT seen"))
-    return samples, K
+    return samples, (shots[-1][2] if shots else np.eye(3))
 
 
-def solve(samples: list[Sample], K: np.ndarray, marker: MarkerSpec) -> ExtrinsicsResult:
-    """Solve from the samples where the marker was seen (reprojection-refined)."""
-    seen = [s for s in samples if s.detection is not None]
-    A = np.array([s.T_world_gripper for s in seen]).reshape(-1, 4, 4)
-    B = np.array([s.detection.T_camera_marker for s in seen]).reshape(-1, 4, 4)  # type: ignore[union-attr]
-    px = np.array([s.detection.corners for s in seen]).reshape(-1, 4, 2)  # type: ignore[union-attr]
-    return solve_marker_extrinsics(A, B, MarkerObservations(K, marker.corners(), px))
+@dataclass(frozen=True)
+class Solution:
+    """The solve and which samples it used.
+
+    Attributes:
+        result: Transforms and residuals (residuals in the order of ``used``).
+        used: Indices of the samples used.
+        rejected: Why each other sample was left out, by index.
+    """
+
+    result: ExtrinsicsResult
+    used: list[int]
+    rejected: dict[int, str]
+
+
+def solve(
+    samples: list[Sample], K: np.ndarray, marker: MarkerSpec, max_reprojection_px: float = 1.5
+) -> Solution:
+    """Solve from the samples where the marker was seen well (reprojection-refined).
+
+    A detection whose own PnP leaves more than ``max_reprojection_px`` is dropped (a
+    corner hidden by the arm, a blurred frame); then, while the worst pose's reprojection
+    error after the solve exceeds the same bound and three times the median, that pose
+    is dropped and the solve repeated (at least four poses are kept).
+
+    Raises:
+        DegeneratePosesError: Too few good poses, or poses that do not determine the answer.
+    """
+    rejected: dict[int, str] = {}
+    used = []
+    for i, smp in enumerate(samples):
+        if smp.detection is None:
+            rejected[i] = "marker not seen"
+        elif smp.detection.reprojection_px > max_reprojection_px:
+            rejected[i] = f"marker pose fits its corners to {smp.detection.reprojection_px:.1f} px"
+        else:
+            used.append(i)
+    while True:
+        dets = [samples[i].detection for i in used]
+        A = np.array([samples[i].T_world_gripper for i in used]).reshape(-1, 4, 4)
+        B = np.array([d.T_camera_marker for d in dets if d]).reshape(-1, 4, 4)
+        px = np.array([d.corners for d in dets if d]).reshape(-1, 4, 2)
+        result = solve_marker_extrinsics(A, B, MarkerObservations(K, marker.corners(), px))
+        err = result.reprojection_px
+        if err is None or len(used) <= 4:
+            break
+        worst = int(np.argmax(err))
+        if err[worst] <= max(max_reprojection_px, 3.0 * float(np.median(err))):
+            break
+        rejected[used.pop(worst)] = f"disagrees with the others by {err[worst]:.1f} px"
+    return Solution(result, used, dict(sorted(rejected.items())))
 
 
 def suggest_targets(
@@ -277,10 +335,10 @@ def suggest_targets(
 
 
 def result_document(
-    result: ExtrinsicsResult, plan: Plan, samples: list[Sample], kind: str, serial: str | None
+    sol: Solution, plan: Plan, kind: str, serial: str | None
 ) -> dict[str, Any]:
     """The YAML document written by the tool: a hw_config ``camera`` entry and the details."""
-    seen = [i for i, s in enumerate(samples) if s.detection is not None]
+    result = sol.result
 
     def rows(T: np.ndarray) -> list[list[float]]:
         return [[round(float(x), 6) for x in row] for row in T]
@@ -294,8 +352,8 @@ def result_document(
             "marker": {"dictionary": plan.marker.dictionary, "id": plan.marker.marker_id,
                        "size_m": plan.marker.size_m},
             "T_gripper_marker": rows(result.T_gripper_marker),
-            "poses_used": seen,
-            "poses_missed": [i for i in range(len(samples)) if i not in seen],
+            "poses_used": sol.used,
+            "poses_rejected": sol.rejected,
             "residual_mm": [round(float(x), 2) for x in result.residual_mm],
             "residual_deg": [round(float(x), 3) for x in result.residual_deg],
             "reprojection_px": [] if result.reprojection_px is None
@@ -327,10 +385,13 @@ def write_into_hw_config(hw: Path, document: dict[str, Any]) -> None:
     write_hw_config(hw, file.model_copy(update={"camera": CameraEntry(**document["camera"])}))
 
 
-def _summary(result: ExtrinsicsResult, samples: list[Sample]) -> dict[str, Any]:
+def _summary(sol: Solution, samples: list[Sample]) -> dict[str, Any]:
+    result = sol.result
     return {
         "poses": len(samples),
         "detected": int(sum(s.detection is not None for s in samples)),
+        "used": sol.used,
+        "rejected": {str(k): v for k, v in sol.rejected.items()},
         "residual_mm": result.residual_mm.round(2).tolist(),
         "residual_deg": result.residual_deg.round(3).tolist(),
         "residual_mm_median": float(np.median(result.residual_mm)),
@@ -378,14 +439,14 @@ def run_sim(args: argparse.Namespace, say: Callable[[str], None]) -> dict[str, A
         samples, K = take_samples(backend, lambda: (renderer.rgb(d, cam), K), targets, kin,
                                   plan.effector, plan.marker, rng, args.settle, say=say)
     renderer.close()
-    result = solve(samples, K, plan.marker)
-    dt, dr = pose_error(result.T_world_camera, T_true)
-    dtm, drm = pose_error(result.T_gripper_marker, plan.marker.T_body_marker)
-    report = _summary(result, samples) | {
+    sol = solve(samples, K, plan.marker, args.max_reprojection_px)
+    dt, dr = pose_error(sol.result.T_world_camera, T_true)
+    dtm, drm = pose_error(sol.result.T_gripper_marker, plan.marker.T_body_marker)
+    report = _summary(sol, samples) | {
         "mode": "sim", "error_mm": float(1000 * dt), "error_deg": float(dr),
         "marker_error_mm": float(1000 * dtm), "marker_error_deg": float(drm),
     }
-    return report | {"document": result_document(result, plan, samples, "sim", None)}
+    return report | {"document": result_document(sol, plan, "sim", None)}
 
 
 def run_hardware(args: argparse.Namespace, say: Callable[[str], None]) -> dict[str, Any]:
@@ -423,11 +484,10 @@ def run_hardware(args: argparse.Namespace, say: Callable[[str], None]) -> dict[s
         samples, K = take_samples(backend, grab, targets, kin, plan.effector, plan.marker, rng,
                                   args.settle, say=say)
         move_to(backend, q0, rig.effector(plan.effector).chain, rng, tol=0.03)
-    result = solve(samples, K, plan.marker)
-    return _summary(result, samples) | {
+    sol = solve(samples, K, plan.marker, args.max_reprojection_px)
+    return _summary(sol, samples) | {
         "mode": "hardware",
-        "document": result_document(result, plan, samples, entry.kind if entry else "oak-d",
-                                    serial),
+        "document": result_document(sol, plan, entry.kind if entry else "oak-d", serial),
     }
 
 
@@ -460,6 +520,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--sim-vertices", type=int, default=200, help="--sim: garment size")
     parser.add_argument("--n-poses", type=int, default=8, help="--sim without --poses")
     parser.add_argument("--seed", type=int, default=0, help="--sim: pose choice")
+    parser.add_argument("--max-reprojection-px", type=float, default=1.5,
+                        help="poses whose marker fits worse are left out [px]")
     parser.add_argument("--max-residual-mm", type=float, default=10.0,
                         help="a larger residual at any pose is reported as a problem")
     parser.add_argument("--yes", action="store_true", help="ask nothing")
@@ -484,8 +546,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             report["hw_config_updated"] = args.hw
         problems = []
         if report["residual_mm_max"] > args.max_residual_mm:
-            worst = int(np.argmax(report["residual_mm"]))
-            problems.append(f"residual {report['residual_mm_max']:.1f} mm at used pose {worst} "
+            worst = report["used"][int(np.argmax(report["residual_mm"]))]
+            problems.append(f"residual {report['residual_mm_max']:.1f} mm at pose {worst} "
                             f"exceeds {args.max_residual_mm:g} mm")
         report["problems"] = problems
         if args.json:
@@ -498,9 +560,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _print(r: dict[str, Any]) -> None:
-    print(f"{r['detected']}/{r['poses']} poses with the marker seen")
-    for i, (mm, deg) in enumerate(zip(r["residual_mm"], r["residual_deg"])):
-        print(f"  used pose {i}: residual {mm:6.2f} mm {deg:6.3f} deg")
+    print(f"{r['detected']}/{r['poses']} poses with the marker seen, {len(r['used'])} used")
+    for i, mm, deg in zip(r["used"], r["residual_mm"], r["residual_deg"]):
+        print(f"  pose {i}: residual {mm:6.2f} mm {deg:6.3f} deg")
+    for i, why in r["rejected"].items():
+        print(f"  pose {i}: left out ({why})")
     print("T_world_camera:")
     for row in r["T_world_camera"]:
         print("  [" + ", ".join(f"{x:+.5f}" for x in row) + "]")
@@ -512,7 +576,9 @@ def _print(r: dict[str, Any]) -> None:
         print(f"! {p}")
 
 
-__all__ = ["detect_marker", "main", "read_plan", "solve", "suggest_targets", "take_samples"]
+__all__ = [
+    "Solution", "detect_marker", "main", "read_plan", "solve", "suggest_targets", "take_samples"
+]
 
 
 if __name__ == "__main__":

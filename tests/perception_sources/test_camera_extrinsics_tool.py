@@ -68,12 +68,22 @@ def test_rendered_marker_is_detected_where_it_is(marker_scene, renderer, rig):
         assert dt < 0.005 and dr < 1.0
         fk = kin.body_pose(q, "r_hand")
         samples.append(tool.Sample(q, make_transform(fk.R_world_site, fk.p_world), det))
-    result = tool.solve(samples, K, ms.marker)
+    sol = tool.solve(samples, K, ms.marker)
+    assert sol.used == list(range(8)) and sol.rejected == {}
+    result = sol.result
     dt, dr = pose_error(result.T_world_camera, T_true)
     assert dt < 0.003 and dr < 0.1
     dt, dr = pose_error(result.T_gripper_marker, ms.T_body_marker)
     assert dt < 0.003 and dr < 0.3
     assert np.all(result.residual_mm < 5.0) and np.all(result.reprojection_px < 1.0)
+    # a pose whose corners are off (here shifted by 7 px) is found and left out
+    d = samples[2].detection
+    bad = samples.copy()
+    bad[2] = tool.Sample(samples[2].q, samples[2].T_world_gripper,
+                         tool.Detection(d.corners + [6.0, -4.0], d.T_camera_marker, 0.2))
+    sol = tool.solve(bad, K, ms.marker)
+    assert 2 not in sol.used and "disagrees with the others" in sol.rejected[2]
+    assert pose_error(sol.result.T_world_camera, T_true)[0] < 0.003
     # no marker in the picture: nothing detected
     data.qpos[: rig.nq] = ms.scene.q_start
     mujoco.mj_forward(ms.scene.model, data)
@@ -146,3 +156,43 @@ def test_missing_opencv_names_the_camera_extra(monkeypatch, capsys):
         require_cv2()
     assert tool.main(["--sim"]) == 1
     assert "robodress[camera]" in capsys.readouterr().err
+
+
+def test_hardware_procedure_on_emulated_servos(marker_scene, renderer, rig, tmp_path):
+    """The hardware path (Dynamixel backend, planned moves, measured joints) on emulated
+    servos; the camera is the twin rendering the rig at the servos' measured pose."""
+    from robodress.hal.dynamixel.emulator.rig import emulated_backend
+
+    ms = marker_scene
+    data = ms.scene.make_data()
+    cam, T_true, K = camera_pose(ms, data)
+    kin = MujocoKinematics(rig)
+    rng = np.random.default_rng(3)
+    targets = tool.suggest_targets(kin, ms.scene.q_start, "r_hand", ms.marker, T_true, K, (W, H),
+                                   8, rng, avoid=ms.scene.vertices(data))
+    # the twin's software renderer takes longer than a camera read: a slower watchdog
+    cfg = yaml.safe_load(REFERENCE_CONFIG.read_text())
+    cfg["calibration"] = str((REFERENCE_CONFIG.parent / cfg["calibration"]).resolve())
+    cfg["safety"]["watchdog_ms"] = 1000
+    hw = tmp_path / "rig.yaml"
+    hw.write_text(yaml.safe_dump(cfg))
+    backend, emu = emulated_backend(rig, hw, q=ms.scene.q_start, mode="process")
+
+    def grab() -> tuple[np.ndarray, np.ndarray]:
+        data.qpos[: rig.nq] = backend.read_state().q
+        mujoco.mj_forward(ms.scene.model, data)
+        return renderer.rgb(data, cam), K
+
+    try:
+        with backend:
+            samples, _ = tool.take_samples(backend, grab, targets, kin, "r_hand", ms.marker, rng,
+                                           settle_s=0.1)
+    finally:
+        emu.stop()
+    # the pose search does not test occlusion (here the arm's own links hide one marker)
+    assert sum(s.detection is not None for s in samples) >= 6
+    reached = np.array([s.q for s in samples]) - np.array(targets)
+    assert np.abs(reached).max() < 0.02
+    sol = tool.solve(samples, K, ms.marker)
+    dt, dr = pose_error(sol.result.T_world_camera, T_true)
+    assert dt < 0.003 and dr < 0.1

@@ -5,7 +5,8 @@ whose model also has a thin textured quad (a mesh with texture coordinates, no c
 no mass) on a gripper body, so the scene's camera sees the marker as a real camera sees
 a printed one: the extrinsics calibration (``robodress-camera-extrinsics --sim``) runs in
 the twin with the same detection and math as on hardware. The marker's true pose on the
-body is known (:attr:`MarkerScene.T_body_marker`), and so is the camera's.
+body is known (:attr:`MarkerScene.T_body_marker`), and so is the camera's. The copy draws
+no collision capsules or planning spheres (a real camera does not see them).
 
 Marker frame (OpenCV's ArUco convention): origin at the centre of the black square, x to
 the right and y up in the marker image, z out of the printed face. The marker image needs
@@ -28,6 +29,9 @@ from robodress.hal.sim.scene import SimScene
 CAMERA_EXTRA = 'pip install "robodress[camera]"'
 MARKER_TEXTURE = "marker.png"
 MARKER_NAME = "calibration_marker"
+#: Geom groups drawn half-transparent in the twin that a real camera does not see
+#: (the rig's collision capsules and planning spheres): invisible in the marker scene.
+HIDDEN_GROUPS = (1, 3)
 
 
 def _fmt(values: np.ndarray) -> str:
@@ -173,6 +177,9 @@ def add_marker(scene: SimScene, marker: MarkerSpec | None = None) -> MarkerScene
     # what build_scene set after compiling: grip anchors and the vertices' damping
     model.eq_data[:] = old.eq_data
     model.dof_damping[:] = old.dof_damping
+    # a real camera sees neither the collision capsules nor the planning spheres
+    hidden = np.isin(model.geom_group, HIDDEN_GROUPS)
+    model.geom_rgba[hidden, 3] = 0.0
     model.vis.global_.offwidth = old.vis.global_.offwidth
     model.vis.global_.offheight = old.vis.global_.offheight
     return MarkerScene(dataclasses.replace(scene, model=model, xml=xml), marker, image)
