@@ -218,7 +218,7 @@ def main() -> None:  # noqa: C901 - one benchmark loop
 
     bad, checked = check_goals(log, boundaries, be, config)
     hw_inj = [(i, t) for kind, i, t in events if kind == "hw"]
-    latencies, in_one = [], 0
+    latencies, in_one, late = [], 0, []
     for dxl_id, t_inj in hw_inj:
         match = [s for s in stops if dxl_id in s["hw_ids"] and s["report_time"] >= t_inj]
         if not match:
@@ -228,9 +228,19 @@ def main() -> None:  # noqa: C901 - one benchmark loop
         if s["tick"] - t_inj <= dt and s["stop_time"] - s["tick"] <= dt:
             in_one += 1
         else:
-            logging.getLogger(__name__).warning(
-                "servo %d: fault at %.4f, tick %.4f, stop %.4f (%s)", dxl_id, t_inj, s["tick"],
-                s["stop_time"], s["reason"])
+            late.append((dxl_id, t_inj, s))
+    for dxl_id, t_inj, s in late:
+        print(f"late: servo {dxl_id} fault at {t_inj:.4f}, tick {s['tick']:.4f} "
+              f"(+{(s['tick'] - t_inj) * 1e3:.1f} ms), stop {s['stop_time']:.4f} "
+              f"(+{(s['stop_time'] - t_inj) * 1e3:.1f} ms): {s['reason']}")
+        for c in be.bus_trace:
+            if t_inj - dt <= c["started"] <= s["stop_time"]:
+                print(f"  failed read from {c['started']:.4f} (deadline "
+                      f"+{(c['deadline'] - c['started']) * 1e3:.1f} ms, timeout cap "
+                      f"{c['cap_ms']} ms)")
+                for t0, t1, what, ids, outcome in c["steps"]:
+                    print(f"    +{(t0 - c['started']) * 1e3:6.2f} ms {what} {list(ids)}: "
+                          f"{outcome} ({(t1 - t0) * 1e3:.2f} ms)")
     detect = []
     for kind, dxl_id, t_sil in events:
         if kind != "silent":

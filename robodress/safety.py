@@ -181,6 +181,7 @@ class CommandFilter:
     lag_bound: np.ndarray | None = None
     q_cmd: np.ndarray = field(default=None)  # type: ignore[assignment]
     v_cmd: np.ndarray = field(default=None)  # type: ignore[assignment]
+    _prepared: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     def reset(self, q: np.ndarray) -> None:
         """Start from a measured pose (at connect, after a stop), at rest."""
@@ -194,6 +195,24 @@ class CommandFilter:
         if self.q_cmd is None:
             raise SafetyError("the command filter has no start pose: call reset() first")
         return command_box(self.limits, self.q_cmd, self.v_cmd, self.dt)
+
+    def prepare(self) -> None:
+        """Compute the next command's box ahead of :meth:`apply` (a speed-up only).
+
+        A backend calls it while a bus transaction is in flight. :meth:`apply` uses that
+        box only if none of what it depends on (``limits``, ``dt``, ``q_cmd``,
+        ``v_cmd``) has been reassigned since, so the result is the same either way (the
+        arrays are never changed in place: every update assigns new ones).
+        """
+        if self.q_cmd is not None:
+            self._prepared = (self.limits, self.dt, self.q_cmd, self.v_cmd, self.box())
+
+    def _next_box(self) -> CommandBox:
+        p = self._prepared
+        if (p is not None and p[0] is self.limits and p[1] == self.dt and p[2] is self.q_cmd
+                and p[3] is self.v_cmd):
+            return p[4]
+        return self.box()
 
     def apply(self, q_target: np.ndarray, q_measured: np.ndarray | None = None) -> ClampResult:
         """Make ``q_target`` safe, remember it as the last command and return it.
@@ -212,7 +231,7 @@ class CommandFilter:
                 held = self.q_cmd.copy()
                 self.v_cmd = np.zeros_like(held)
                 return ClampResult(held, np.abs(held - q_target) > 1e-12, True, tuple(reasons))
-        q, clipped = clamp_to_box(q_target, self.box())
+        q, clipped = clamp_to_box(q_target, self._next_box())
         if clipped.any():
             reasons.append(f"clipped joints {np.flatnonzero(clipped).tolist()} to the tick box")
         self.v_cmd = (q - self.q_cmd) / self.dt

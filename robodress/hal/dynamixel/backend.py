@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -141,6 +142,8 @@ class DynamixelBackend(Backend):
             s.voltage_min_v, s.voltage_max_v, s.voltage_warn_margin_v), self._dt)
         self._clock, self._sleep = clock, sleep
         self.events: list[BusEvent] = []
+        #: Transactions of the recent cycles whose first state read failed (StateReader.trace).
+        self.bus_trace: deque[dict] = deque(maxlen=500)
         self.fast_sync_read = False
         self.layout: StateLayout | None = None
         self._reader: StateReader | None = None
@@ -190,7 +193,8 @@ class DynamixelBackend(Backend):
         table = self.config.joints[0].table
         self._reader = StateReader(bus, self.ids, self.layout, self.fast_sync_read,
                                    self.config.safety.read_retries, self._dt, self._clock,
-                                   table.spec(Register.HARDWARE_ERROR_STATUS).address)
+                                   table.spec(Register.HARDWARE_ERROR_STATUS).address,
+                                   self.bus_trace)
         self._goals = bus.goal_writer(self._goal_address(), 4, self.ids)
         c = self.layout.columns
         self._cols = tuple(c[name] for name in (
@@ -217,8 +221,11 @@ class DynamixelBackend(Backend):
 
     # --- the cycle's read ----------------------------------------------------------------
     def _poll(self, deadline: float, probe: bool = True) -> ReadOutcome:
-        """One cycle's state read (retried within the tick), stored and judged."""
-        r = self._reader.read(deadline, probe)
+        """One cycle's state read (retried within the tick), stored and judged.
+
+        While the reply is on the wire, the command filter works out the next goal's box.
+        """
+        r = self._reader.read(deadline, probe, self.filter.prepare)
         for i in r.newly_silent:
             info = self._info[self.ids.index(i)]
             self._event("unresponsive", (i,), f"servo {i} ({info.joint}, {info.model}) "

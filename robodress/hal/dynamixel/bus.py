@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -288,10 +288,14 @@ class DynamixelBus:
         delay_ms = self.return_delay_s * 1000.0
         return GroupStateRead(self.port, self.ph, address, length, ids, fast, delay_ms)
 
-    def group_read(self, reader: GroupStateRead) -> int:
-        """Run ``reader`` once inside a clean transaction; returns the SDK result."""
+    def group_read(self, reader: GroupStateRead,
+                   while_waiting: Callable[[], None] | None = None) -> int:
+        """Run ``reader`` once inside a clean transaction; returns the SDK result.
+
+        ``while_waiting`` runs once the instruction is out, before the reply is read.
+        """
         with self._transaction():
-            return reader.read()
+            return reader.read(while_waiting)
 
     # --- scanning and setup (calibration tools) ------------------------------------------
     def broadcast_ping(self, max_id: int = 252) -> dict[int, PingInfo]:

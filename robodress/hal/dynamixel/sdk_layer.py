@@ -22,6 +22,7 @@ import select
 import struct
 import termios
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -368,10 +369,15 @@ class GroupStateRead(GroupSyncRead):
         return self.ids[self.n_valid :] if self.fast else self._missing
 
     # --- the transaction -------------------------------------------------------------------
-    def read(self) -> int:
-        """One transaction; returns the SDK result (``COMM_SUCCESS`` when no id is missing)."""
+    def read(self, while_waiting: Callable[[], None] | None = None) -> int:
+        """One transaction; returns the SDK result (``COMM_SUCCESS`` when no id is missing).
+
+        Args:
+            while_waiting: Called once the instruction is sent, before the reply is read
+                (work that would otherwise wait for the bus).
+        """
         if not self.fast:
-            return self._read_sync()
+            return self._read_sync(while_waiting)
         port = self.port
         self.reply, self.n_valid, self._received = b"", 0, None
         if self._tx is None:  # the SDK builds the instruction once; it is sent as is later
@@ -382,6 +388,8 @@ class GroupStateRead(GroupSyncRead):
         else:
             port.send(self._tx)
         sent = port.getCurrentTime()
+        if while_waiting is not None:
+            while_waiting()
         buf, start = port.receive(self._head, self.reply_length, sent + self.capped_timeout_ms)
         port.is_using = False
         if start >= 0:
@@ -412,11 +420,13 @@ class GroupStateRead(GroupSyncRead):
             k, at = k + 1, end
         return k
 
-    def _read_sync(self) -> int:
+    def _read_sync(self, while_waiting: Callable[[], None] | None) -> int:
         self._received, self._errors, self._missing = {}, {}, list(self.ids)
         result = self.txPacket()
         if result != COMM_SUCCESS:
             return result
+        if while_waiting is not None:
+            while_waiting()
         self.port.packet_timeout = self.capped_timeout_ms
         return self.rxPacket()
 

@@ -76,6 +76,7 @@ class StateReader:
         control_dt: Control period [s] (the staleness bound is half of it).
         clock: Monotonic clock [s].
         hardware_error_address: Address of Hardware Error Status (read after an alert).
+        trace: Where to keep the traces of failed cycles (a new deque when None).
     """
 
     def __init__(
@@ -88,6 +89,7 @@ class StateReader:
         control_dt: float,
         clock: Callable[[], float],
         hardware_error_address: int = 70,
+        trace: deque | None = None,
     ) -> None:
         self.bus, self.ids, self.layout, self.fast = bus, list(ids), layout, fast
         self.retries, self.control_dt, self.clock = retries, control_dt, clock
@@ -101,6 +103,13 @@ class StateReader:
         self._stale_ms = 500.0 * control_dt
         self._silent: set[int] = set()
         self.latencies_ms: deque[float] = deque(maxlen=100)
+        #: The transactions of recent cycles whose first group read failed: dicts with
+        #: ``started``, ``deadline`` [s] and ``steps`` [(t0, t1, what, ids, outcome)].
+        self.trace: deque[dict] = deque(maxlen=200) if trace is None else trace
+        self._steps: list | None = None
+        self._all = tuple(self.ids)
+        self._all_valid = np.ones(n, dtype=bool)
+        self._all_valid.flags.writeable = False
 
     def _reader(self, ids: tuple[int, ...]) -> tuple[GroupStateRead, np.ndarray]:
         entry = self._readers.get(ids)
@@ -117,26 +126,62 @@ class StateReader:
             return None
         return max(2.0 * self.bus.port.latency_ms, 2.0 * max(self.latencies_ms) + 0.5)
 
-    def read(self, deadline: float, probe: bool = True) -> CycleRead:
-        """Read every servo, retrying the missing ones until ``deadline`` [s]."""
+    def read(self, deadline: float, probe: bool = True,
+             while_waiting: Callable[[], None] | None = None) -> CycleRead:
+        """Read every servo, retrying the missing ones until ``deadline`` [s].
+
+        ``while_waiting`` runs once, while the first group read's reply is on its way.
+        """
         started = self.clock()
+        port = self.bus.port
+        port.cap_ms = cap = self.timeout_cap_ms()
+        reader, where = self._reader(self._all)
+        t0 = self.clock()
+        try:
+            self.bus.group_read(reader, while_waiting)
+        except BaseException:
+            port.cap_ms = None
+            raise
+        if reader.fast and not reader.missing:  # the usual cycle: everything, first time
+            rows = self.layout.unpack_rows(reader.reply, 10, reader.stride, len(self.ids))
+            ticks = rows[:, self._tick_col]
+            if not self._is_stale(slice(None), ticks, t0).any():
+                port.cap_ms = None
+                self.latencies_ms.append((self.clock() - t0) * 1e3)
+                self._t_last[:] = t0
+                self._tick_last[:] = ticks
+                if self._silent:
+                    self._silent.clear()
+                return CycleRead(rows, self._all_valid, started)
+        return self._read_rest(started, deadline, probe, cap, reader, where, t0)
+
+    def _read_rest(self, started: float, deadline: float, probe: bool, cap: float | None,
+                   reader: GroupStateRead, where: np.ndarray, t0: float) -> CycleRead:
+        """The rest of a read whose first group read did not bring everything fresh."""
         n = len(self.ids)
         values = np.zeros((n, len(self.layout.columns)), dtype=np.int64)
         valid = np.zeros(n, dtype=bool)
         read_at = np.zeros(n)
         port = self.bus.port
-        port.cap_ms = cap = self.timeout_cap_ms()
         unresponsive: list[int] = []
         alerts: dict[int, int | None] = {}
         answered: set[int] = set()
         pending = self.ids
         try:
             for attempt in range(self.retries + 1):
-                reader, where = self._reader(tuple(pending))
-                t0 = self.clock()
-                self.bus.group_read(reader)
+                if attempt:
+                    reader, where = self._reader(tuple(pending))
+                    t0 = self.clock()
+                    self.bus.group_read(reader)
                 if len(pending) == n and not reader.missing:
                     self.latencies_ms.append((self.clock() - t0) * 1e3)
+                elif self._steps is None:  # a failure: trace this cycle's transactions
+                    self._steps = []
+                    self.trace.append({"started": started, "deadline": deadline,
+                                       "cap_ms": cap, "steps": self._steps})
+                if self._steps is not None:
+                    self._steps.append((t0, self.clock(), "group read", tuple(pending),
+                                        f"{len(pending) - len(reader.missing)} answered"))
                 rows, got = self._decode(reader, where)
                 if len(got):
                     fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
@@ -159,6 +204,7 @@ class StateReader:
                 self._check_alerts(pending, deadline, answered, alerts, unresponsive)
         finally:
             port.cap_ms = None
+            self._steps = None
         newly = tuple(i for i in unresponsive if i not in self._silent)
         self._silent.update(unresponsive)
         if self._silent:
@@ -180,7 +226,7 @@ class StateReader:
         size = self.layout.size
         return self.layout.unpack_rows(data, 0, size, len(got)), where[got]
 
-    def _is_stale(self, where: np.ndarray, ticks: np.ndarray, t_read: float) -> np.ndarray:
+    def _is_stale(self, where: np.ndarray | slice, ticks: np.ndarray, t_read: float) -> np.ndarray:
         """True where a reply's Realtime Tick lags the host clock by half a period or more."""
         advance_ms = (ticks - self._tick_last[where]) % TICK_WRAP
         with np.errstate(invalid="ignore"):  # never sampled: NaN compares False
@@ -193,7 +239,11 @@ class StateReader:
         Returns:
             True if it answered.
         """
+        t0 = self.clock()
         status = self.bus.ping_status(dxl_id)
+        if self._steps is not None:
+            self._steps.append((t0, self.clock(), "ping", (dxl_id,),
+                                "lost" if status is None else f"status 0x{status:02x}"))
         if status is None:
             if mark_silent:
                 unresponsive.append(dxl_id)
@@ -220,6 +270,10 @@ class StateReader:
         for i in [i for i, bits in alerts.items() if bits is None]:
             if self.clock() + cost > deadline:
                 break
+            t0 = self.clock()
             data = self.bus.read_once(i, self.hardware_error_address, 1)
+            if self._steps is not None:
+                self._steps.append((t0, self.clock(), "read Hardware Error Status", (i,),
+                                    "lost" if data is None else f"0x{data[0]:02x}"))
             if data is not None:
                 alerts[i] = data[0]
