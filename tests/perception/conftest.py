@@ -43,18 +43,21 @@ def sleeve() -> Garment:
     return make_sleeve(0.06, 0.45, n_vertices=500)
 
 
-def bend(vertices: np.ndarray, amount: float) -> np.ndarray:
-    """A smooth deformation of the sleeve (armhole at z = 0, running down -z).
+def bend(vertices: np.ndarray, curvature: float) -> np.ndarray:
+    """The sleeve (armhole at z = 0, running down -z) bent in the x-z plane.
 
-    The sleeve bends toward +x along its length (quadratic in depth), squashes a
-    little in y and shifts; ``amount`` scales it (0.1 gives about 5 cm at the cuff).
+    Its axis follows an arc of the given curvature [1/m] from the armhole (which stays
+    put) and each ring turns with the axis: a smooth, nearly isometric deformation
+    (1.0 moves the cuff about 7 cm).
     """
-    v = np.array(vertices, dtype=float)
-    depth = -v[:, 2]
-    v[:, 0] += amount * (depth / 0.45) ** 2 * 0.45
-    v[:, 1] *= 1.0 - 0.2 * amount * depth / 0.45
-    v[:, 2] += 0.05 * amount * np.sin(3.0 * v[:, 0] / 0.06)
-    return v
+    v = np.asarray(vertices, dtype=float)
+    d = -v[:, 2]
+    theta = curvature * d
+    out = np.empty_like(v)
+    out[:, 0] = (1.0 - np.cos(theta)) / curvature + v[:, 0] * np.cos(theta)
+    out[:, 1] = v[:, 1]
+    out[:, 2] = -np.sin(theta) / curvature + v[:, 0] * np.sin(theta)
+    return out
 
 
 def world(vertices: np.ndarray) -> np.ndarray:

@@ -1,0 +1,313 @@
+"""The cloth estimator: depth frames in, the garment's mesh (template order) out.
+
+One :class:`ClothEstimator` per garment holds the estimate between frames. Each
+:meth:`~ClothEstimator.update` runs, on one frame: validation
+(:func:`~robodress.perception.pointcloud.check_frame`), back-projection, segmentation
+(robot and body capsules at the frame's time, workspace box), and the registration
+warm-started from the last estimate with the gripped vertices pinned to the grippers'
+poses (:mod:`robodress.perception.registration`). A rejected frame leaves the estimate
+as it was and says why.
+
+Staleness is never silent: :meth:`~ClothEstimator.observation` raises
+:class:`StaleEstimateError` when the estimate is older than ``max_age`` (use one camera
+period plus one control tick), and :meth:`~ClothEstimator.age` lets a caller check
+first. The estimator reads no clock: times are the frames' stamps and the ``now`` the
+caller passes, on the same clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robodress.cloth.garment import Garment
+from robodress.errors import ConfigError, RobodressError, UnknownNameError
+from robodress.hal.base import ClothObservation
+from robodress.perception.camera import DepthFrame
+from robodress.perception.pointcloud import check_frame, frame_cloud
+from robodress.perception.registration import RegistrationSettings, TemplateRegistration
+from robodress.perception.segmentation import Capsule, segment_cloth
+from robodress.perception.visibility import CameraView
+
+log = logging.getLogger(__name__)
+
+
+class StaleEstimateError(RobodressError):
+    """The cloth estimate is older than the caller allows.
+
+    Attributes:
+        age: Age of the estimate [s].
+        max_age: The allowed age [s].
+    """
+
+    def __init__(self, age: float, max_age: float, reason: str = "") -> None:
+        self.age, self.max_age = age, max_age
+        extra = f" (last frame rejected: {reason})" if reason else ""
+        super().__init__(
+            f"cloth estimate is {age * 1e3:.0f} ms old, more than the allowed "
+            f"{max_age * 1e3:.0f} ms{extra}"
+        )
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """How frames become estimates.
+
+    Attributes:
+        registration: Weights and gates of the template fit.
+        workspace: (lo (3,), hi (3,)) world box holding the cloth [m], or None.
+        margin: Points closer than this to a robot or body capsule are not cloth [m].
+        stride: Use every ``stride``-th pixel row and column.
+        max_depth: Ignore depth beyond this [m].
+        expected_shape: (height, width) [px] of the camera's frames, or None to accept
+            any size (the first accepted frame then fixes it).
+        min_points: Fewer cloth points than this: the frame is used for the pins only
+            (the cloth is out of view or occluded) and flagged in the reason.
+    """
+
+    registration: RegistrationSettings = field(default_factory=RegistrationSettings)
+    workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    margin: float = 0.005
+    stride: int = 1
+    max_depth: float = 3.0
+    expected_shape: tuple[int, int] | None = None
+    min_points: int = 20
+
+    def __post_init__(self) -> None:
+        if self.stride < 1:
+            raise ConfigError(None, "stride", f"must be >= 1, got {self.stride}")
+        if self.margin < 0 or self.max_depth <= 0:
+            raise ConfigError(None, "margin/max_depth", "margin >= 0 and max_depth > 0 [m]")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The result of one frame.
+
+    Attributes:
+        vertices: Estimated positions [m], shape (n, 3), template order (the held
+            estimate when the frame was rejected).
+        confidence: Per vertex in [0, 1], shape (n,) (1 = observed or pinned).
+        stamp: Time the estimate describes [s] (the frame's stamp when accepted).
+        ok: Whether the frame was used.
+        reason: Why it was rejected, or a note on a thin frame; "" otherwise.
+        n_points: Cloth points used.
+        timings: Stage times [ms]: ``points``, ``segmentation``, ``registration``, ``total``.
+    """
+
+    vertices: np.ndarray
+    confidence: np.ndarray
+    stamp: float
+    ok: bool
+    reason: str
+    n_points: int
+    timings: dict[str, float]
+
+
+@dataclass
+class _Grip:
+    vertex_ids: np.ndarray
+    local: np.ndarray  # offsets in the body frame, shape (k, 3)
+
+
+class ClothEstimator:
+    """Tracks one garment through depth frames.
+
+    Args:
+        garment: The template (topology, rest shape, features).
+        initial_vertices: The garment's world positions at ``stamp`` [m], shape (n, 3)
+            (the task's initial pose, e.g. the settled scene).
+        settings: See :class:`EstimatorSettings`.
+        stamp: Time ``initial_vertices`` describe [s].
+    """
+
+    def __init__(
+        self,
+        garment: Garment,
+        initial_vertices: np.ndarray,
+        settings: EstimatorSettings | None = None,
+        stamp: float = 0.0,
+    ) -> None:
+        self.garment = garment
+        self.settings = settings or EstimatorSettings()
+        v = np.asarray(initial_vertices, dtype=float)
+        if v.shape != (garment.n_vertices, 3) or not np.all(np.isfinite(v)):
+            raise ConfigError(
+                None,
+                "initial_vertices",
+                f"need finite ({garment.n_vertices}, 3) positions, got shape {v.shape}",
+            )
+        self.registration = TemplateRegistration(
+            garment.vertices, garment.faces, self.settings.registration
+        )
+        self.vertices = v.copy()
+        self.confidence = np.full(
+            garment.n_vertices, self.settings.registration.inferred_confidence
+        )
+        self.stamp = float(stamp)
+        self.last_reason = ""
+        self._shape = self.settings.expected_shape
+        self._grips: dict[str, _Grip] = {}
+
+    # --- grips ---------------------------------------------------------------------------
+    def grip(
+        self,
+        effector: str,
+        vertex_ids: np.ndarray,
+        T_world_body: np.ndarray,
+        positions: np.ndarray | None = None,
+    ) -> None:
+        """Pin vertices to a gripper body from now on.
+
+        Args:
+            effector: Name the poses in :meth:`update` are keyed by.
+            vertex_ids: Gripped vertices, shape (k,).
+            T_world_body: The gripper body's pose now, shape (4, 4).
+            positions: The vertices' world positions now [m], shape (k, 3) (default:
+                the current estimate).
+        """
+        ids = np.asarray(vertex_ids, dtype=np.int64).reshape(-1)
+        if ids.size and (ids.min() < 0 or ids.max() >= self.garment.n_vertices):
+            raise ConfigError(None, "vertex_ids", "vertex index outside the template")
+        pos = self.vertices[ids] if positions is None else np.asarray(positions, float)
+        T = np.asarray(T_world_body, dtype=float)
+        local = (pos.reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+        self._grips[effector] = _Grip(ids, local)
+
+    def release(self, effector: str) -> None:
+        """Unpin ``effector``'s vertices (no-op when it holds nothing)."""
+        self._grips.pop(effector, None)
+
+    @property
+    def gripping(self) -> list[str]:
+        """Effectors holding the garment."""
+        return list(self._grips)
+
+    def pins(self, body_poses: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Gripped vertex ids (p,) and their world positions (p, 3) [m] at these poses.
+
+        Raises:
+            UnknownNameError: A gripping effector has no pose in ``body_poses``.
+        """
+        ids, pos = [], []
+        for eff, g in self._grips.items():
+            if eff not in body_poses:
+                raise UnknownNameError("body pose", eff, list(body_poses))
+            T = np.asarray(body_poses[eff], dtype=float)
+            ids.append(g.vertex_ids)
+            pos.append(g.local @ T[:3, :3].T + T[:3, 3])
+        if not ids:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        return np.concatenate(ids), np.concatenate(pos)
+
+    # --- frames --------------------------------------------------------------------------
+    def update(
+        self,
+        frame: DepthFrame,
+        occluders: Sequence[Capsule],
+        body_poses: Mapping[str, np.ndarray],
+    ) -> Estimate:
+        """Fit the garment to one frame.
+
+        Args:
+            frame: The depth frame.
+            occluders: Robot and body capsules (p0, p1, radius) at the frame's time [m].
+            body_poses: Pose (4, 4) of each gripping effector's body at the frame's time.
+
+        Returns:
+            The estimate; ``ok`` False (and the held estimate) for a rejected frame.
+        """
+        s = self.settings
+        t0 = time.perf_counter()
+        reason = check_frame(frame, self._shape)
+        if reason is None and frame.stamp < self.stamp:
+            reason = f"frame at {frame.stamp:.3f} s is older than the estimate ({self.stamp:.3f} s)"
+        if reason is not None:
+            log.warning("camera %s: frame rejected: %s", frame.frame_id, reason)
+            self.last_reason = reason
+            ms = (time.perf_counter() - t0) * 1e3
+            return Estimate(
+                self.vertices.copy(),
+                self.confidence.copy(),
+                self.stamp,
+                False,
+                reason,
+                0,
+                {"points": 0.0, "segmentation": 0.0, "registration": 0.0, "total": ms},
+            )
+        self._shape = frame.shape
+        points, pixels = frame_cloud(frame, s.stride, s.max_depth)
+        t1 = time.perf_counter()
+        keep = segment_cloth(points, occluders, _workspace(s.workspace), s.margin)
+        cloud = points[keep]
+        t2 = time.perf_counter()
+        note = ""
+        if len(cloud) < s.min_points:
+            note = f"only {len(cloud)} cloth points: estimate follows the grips"
+            cloud = np.zeros((0, 3))
+        pins = self.pins(body_poses)
+        depth = frame.depth_m()
+        cloth = np.zeros(depth.size, dtype=bool)
+        if len(cloud):
+            cloth[pixels[keep]] = True
+        cloth = cloth.reshape(depth.shape)
+        if s.stride > 1:
+            depth = depth[:: s.stride, :: s.stride]
+            cloth = cloth[:: s.stride, :: s.stride]
+        view = CameraView(_strided_K(frame.K, s.stride), frame.T_world_camera, depth, cloth)
+        fit = self.registration.fit(self.vertices, cloud, view, pins, occluders)
+        t3 = time.perf_counter()
+        self.vertices = fit.vertices
+        self.confidence = fit.confidence
+        self.stamp = float(frame.stamp)
+        self.last_reason = note
+        timings = {
+            "points": (t1 - t0) * 1e3,
+            "segmentation": (t2 - t1) * 1e3,
+            "registration": (t3 - t2) * 1e3,
+            "total": (t3 - t0) * 1e3,
+        }
+        return Estimate(
+            fit.vertices.copy(), fit.confidence.copy(), self.stamp, True, note, len(cloud), timings
+        )
+
+    # --- output --------------------------------------------------------------------------
+    def age(self, now: float) -> float:
+        """Age of the estimate at ``now`` [s] (same clock as the frames' stamps)."""
+        return float(now) - self.stamp
+
+    def observation(self, now: float, max_age: float) -> ClothObservation:
+        """The estimate as a cloth observation (source ``"camera"``), if fresh enough.
+
+        Args:
+            now: Current time [s] on the frames' clock.
+            max_age: Oldest acceptable estimate [s] (one camera period plus one tick).
+
+        Raises:
+            StaleEstimateError: The estimate is older than ``max_age``.
+        """
+        age = self.age(now)
+        if age > max_age:
+            raise StaleEstimateError(age, max_age, self.last_reason)
+        return ClothObservation(
+            self.vertices.copy(), self.garment.faces, self.stamp, "camera", self.confidence.copy()
+        )
+
+
+def _workspace(ws):  # noqa: ANN001, ANN202 - tuple of tuples or None
+    if ws is None:
+        return None
+    return np.asarray(ws[0], dtype=float), np.asarray(ws[1], dtype=float)
+
+
+def _strided_K(K: np.ndarray, stride: int) -> np.ndarray:
+    """Intrinsics of an image subsampled by ``stride`` (pixel centres kept)."""
+    if stride == 1:
+        return K
+    out = np.array(K, dtype=float)
+    out[:2] /= stride
+    return out
