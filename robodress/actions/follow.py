@@ -34,6 +34,7 @@ def plan_through(
     """
     q = ctx.last_command()
     waypoints = [q[None]]
+    leg_ends = [q]
     nodes = 0
     for goal in keyframes:
         goal = goal.copy()
@@ -50,11 +51,18 @@ def plan_through(
         )
         waypoints.append(leg.q[1:])
         nodes += leg.nodes
+        leg_ends.append(goal)
         q = goal
     path = JointPath(np.vstack(waypoints), joints, nodes)
-    # The straight steps between ticks are certified collision-free too.
+    # The straight steps between ticks are certified collision-free too (or, next to a
+    # keyframe the IK left touching, no deeper in contact than that keyframe).
     chord_check = make_chord_check(
-        ctx.rig, path.q[0], joints, ctx.world.obstacles, settings or PLANNER_SETTINGS
+        ctx.rig,
+        path.q[0],
+        joints,
+        ctx.world.obstacles,
+        settings or PLANNER_SETTINGS,
+        endpoints=tuple(leg_ends),
     )
     return time_parameterize(path, ctx.backend.limits, ctx.dt, chord_check=chord_check), path
 

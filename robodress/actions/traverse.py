@@ -53,13 +53,15 @@ def solve_keyframes(
     """Collision-free IK keyframes for ``targets``, each warm-started from the last.
 
     With ``as_far_as_reachable`` the traversal ends at the last reachable target (a limb
-    stretched to its full length, a drag that runs out of reach near the shoulder) when
-    at least one target was reached; otherwise an unreachable target is an error.
+    stretched to its full length, a drag that runs out of reach near the shoulder), and
+    targets out of reach on the way are skipped; only when no target is reachable is it
+    an error.
     """
     effectors, active, terms = solver_key
     solver = solvers.get(effectors, active, terms)
     q = ctx.last_command()
-    keyframes = []
+    keyframes: list[np.ndarray] = []
+    first_miss: str | None = None
     for i, target in enumerate(targets):
         result = solver.solve(
             IKRequest(
@@ -73,18 +75,23 @@ def solve_keyframes(
             )
         )
         if result.residual > KEYFRAME_TOLERANCE or result.min_clearance < -PLANNER_SLACK:
-            if as_far_as_reachable and keyframes:
-                log.info(
-                    "traversal ends at target %d/%d: the next misses by %.3f m",
-                    i, len(targets), result.residual,
-                )  # fmt: skip
-                break
-            raise IKError(
+            miss = (
                 f"keyframe {i + 1}/{len(targets)}: {result.residual:.3f} m from its target, "
                 f"clearance {result.min_clearance * 1e3:.2f} mm ({result.reason or result.status})"
             )
+            first_miss = first_miss or miss
+            if not as_far_as_reachable:
+                raise IKError(miss)
+            # A target out of reach is skipped: the path goes on to the next one that is
+            # reachable (warm-started from the last keyframe), and the traversal ends at the
+            # last reachable target.
+            log.info("traversal skips target %d/%d: it misses by %.3f m", i + 1, len(targets),
+                     result.residual)  # fmt: skip
+            continue
         q = result.q
         keyframes.append(q)
+    if not keyframes:
+        raise IKError(first_miss or "no targets")
     return keyframes
 
 

@@ -31,7 +31,13 @@ class GarmentSpec(_Strict):
     n_vertices: int = Field(528, ge=200, le=8000)
     interior_depth: float = Field(0.09, gt=0.0, lt=0.5)
     friction: float = Field(0.5, ge=0.0, le=2.0)
-    edge_solref: float = Field(0.01, gt=0.0, le=0.1)
+    edge_solref: float = Field(
+        0.01,
+        gt=0.0,
+        le=0.1,
+        description="edge time constant [s] at the reference sleeve's 2 cm edges; the twin "
+        "scales it with the mesh's edge length so every resolution is as stiff",
+    )
     mass: float = Field(0.03, gt=0.0, le=2.0)
 
 

@@ -102,6 +102,7 @@ def make_chord_check(
     joints: np.ndarray | None = None,
     obstacles: ObstacleSpheres | None = None,
     settings: PlannerSettings | None = None,
+    endpoints: tuple[np.ndarray, ...] = (),
 ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """A batched edge check over full joint vectors, for ``time_parameterize(chord_check=)``.
 
@@ -111,12 +112,28 @@ def make_chord_check(
         joints: The moving joints (default: all arm joints).
         obstacles: Static obstacle spheres.
         settings: Planner tuning (margin, resolution).
+        endpoints: The path's start and goal (full joint vectors). When one overlaps within
+            the planner's ``endpoint_tolerance``, :func:`plan_path` leaves it along a line on
+            which the overlap never gets deeper; a chord that overlaps no deeper than the
+            deepest overlapping endpoint passes too, so the timing accepts that escape.
     """
+    settings = settings or PlannerSettings()
     checker, motion = make_checker(rig, q_hold, joints, obstacles, settings)
     j = checker.joints
+    ends = [np.asarray(q, dtype=float)[j] for q in endpoints]
+    floor = min([0.0, *(float(checker.min_clearance(q[None])[0]) for q in ends)])
 
     def check(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        return motion.segments_valid(np.atleast_2d(A)[:, j], np.atleast_2d(B)[:, j])
+        A, B = np.atleast_2d(A)[:, j], np.atleast_2d(B)[:, j]
+        ok = np.asarray(motion.segments_valid(A, B), dtype=bool)
+        if floor >= 0.0 or ok.all():
+            return ok
+        for k in np.flatnonzero(~ok):
+            n = max(2, int(np.ceil(np.abs(B[k] - A[k]).max() / 1e-3)) + 1)
+            line = A[k] + np.linspace(0.0, 1.0, n)[:, None] * (B[k] - A[k])
+            inside = checker.in_limits(line).all()
+            ok[k] = inside and checker.min_clearance(line).min() >= floor - 1e-12
+        return ok
 
     return check
 

@@ -118,3 +118,25 @@ def test_repeated_overruns_halve_the_speeds_then_stop_safely(rig):
     assert not result.completed and result.failure == "overrun"
     assert result.overruns == 6
     np.testing.assert_allclose(backend.filter.limits.v_max, 0.5 * v0)
+
+
+def test_traversal_keyframes_skip_targets_out_of_reach(rig):
+    from robodress.actions.solvers import SolverCache
+    from robodress.actions.traverse import solve_keyframes
+    from robodress.errors import IKError
+    from robodress.ik import IKTerms
+
+    _, ctx, _ = make(rig)
+    p = ctx.kin.site_pose(rig.home, "r_hand").p_world
+    far = p + np.array([0.0, 0.0, 3.0])  # 3 m up: out of any arm's reach
+    near = [p + np.array([0.0, 0.0, -0.02 * k]) for k in (1, 2)]
+    key = (["r_hand"], list(rig.effector("r_hand").chain), IKTerms())
+    solvers = SolverCache(rig, max_obstacles=0)
+    frames = solve_keyframes(ctx, key, solvers, [far, near[0], far, near[1], far])
+    assert len(frames) == 2  # the reachable targets, in order
+    for q, target in zip(frames, near):
+        assert np.linalg.norm(ctx.kin.site_pose(q, "r_hand").p_world - target) < 0.03
+    with pytest.raises(IKError, match="keyframe 1/2"):
+        solve_keyframes(ctx, key, solvers, [far, far])
+    with pytest.raises(IKError, match="keyframe 1/2"):
+        solve_keyframes(ctx, key, solvers, [far, near[0]], as_far_as_reachable=False)

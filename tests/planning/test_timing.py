@@ -117,3 +117,37 @@ def test_plan_trajectory_certifies_ticks(rig, queries):
     assert np.array_equal(traj.q[0], q["q_start"])
     assert motion.path_valid(traj.q[:, path.joints])
     assert replay(traj, limits, rig.control_dt) == 0
+
+
+def _touching_pose(rig, checker, joints):
+    """(touching, free, deep): a pose overlapping by 10-90 um (within the endpoint tolerance)
+    on the line from a free pose to one overlapping by more than 1 mm."""
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        free = rng.uniform(checker.lower, checker.upper)
+        deep = rng.uniform(checker.lower, checker.upper)
+        c_free, c_deep = checker.min_clearance(np.stack([free, deep]))
+        if c_free > 0 and c_deep < -1e-3:
+            a, b = free, deep
+            for _ in range(60):
+                m = 0.5 * (a + b)
+                c = checker.min_clearance(m[None])[0]
+                if -9e-5 < c < -1e-5:
+                    return m, free, deep
+                a, b = (m, b) if c > 0 else (a, m)
+    raise AssertionError("no touching pose found")
+
+
+def test_chord_check_accepts_leaving_a_touching_endpoint_only(rig):
+    from robodress.planning import make_chord_check
+
+    joints = np.array(rig.arm_joint_indices)
+    checker, _ = make_checker(rig, rig.home, joints)
+    touching, free, deep = _touching_pose(rig, checker, joints)
+    q_touch, q_free, q_deep = (rig.home.copy() for _ in range(3))
+    q_touch[joints], q_free[joints], q_deep[joints] = touching, free, deep
+    plain = make_chord_check(rig, rig.home, joints)
+    escape = make_chord_check(rig, rig.home, joints, endpoints=(q_touch, q_free))
+    assert not plain(q_touch, q_free)[0]  # the first step starts in contact
+    assert escape(q_touch, q_free)[0]  # ... and never gets deeper than the start
+    assert not escape(q_touch, q_deep)[0]  # going deeper than the endpoint is refused

@@ -19,6 +19,31 @@ from robodress.errors import ConfigError
 
 SCENE_NAMES: tuple[str, ...] = ("sleeve", "assist")
 MAX_TIMESTEP = 0.004  # [s] the edge-equality cloth tunnels into a 4 cm capsule at 8 ms
+#: [m] Mean edge length of the reference sleeve (513 vertices, r 6 cm, 45 cm long), the
+#: mesh the default ``edge_solref`` was tuned on.
+REFERENCE_EDGE_LENGTH = 0.019878
+
+
+def edge_solref_for(edge_solref: float, mean_edge: float, reference_edge: float | None) -> float:
+    """The edge equalities' time constant [s] that gives a mesh the reference's stiffness.
+
+    MuJoCo's ``solref`` sets a constraint's stiffness in acceleration units (1 / tc^2),
+    so an edge's force stiffness is the vertex mass over tc^2. For a sheet of fixed
+    density the vertex mass grows with the edge length squared, and a triangulated
+    sheet's membrane stiffness is about its edges' force stiffness; the sheet keeps
+    the same stiffness at every resolution when tc grows in proportion to the edge
+    length. Without this, doubling a sleeve's vertices halves its stretch stiffness
+    (measured in ``assist``: a 1026-vertex sleeve pulled up the arm slid 10 cm back
+    when released; scaled, it stayed).
+
+    Args:
+        edge_solref: Time constant at the reference edge length [s].
+        mean_edge: The mesh's mean edge length [m].
+        reference_edge: The reference edge length [m], or None for no scaling.
+    """
+    if reference_edge is None:
+        return float(edge_solref)
+    return float(edge_solref) * float(mean_edge) / float(reference_edge)
 
 
 @dataclass(frozen=True)
@@ -33,7 +58,11 @@ class SceneParams:
         interior_depth: Depth of the sleeve's ``armhole_target`` ring [m].
         mass: Garment mass [kg].
         friction: Sliding friction between cloth and body (the cloth's value wins).
-        edge_solref: Time constant of the edge equalities [s] (smaller = stiffer).
+        edge_solref: Time constant of the edge equalities [s] (smaller = stiffer) for a
+            mesh whose mean edge is ``edge_reference_length`` long; see
+            :func:`edge_solref_for` for other resolutions.
+        edge_reference_length: Mean edge length [m] at which ``edge_solref`` holds as given
+            (the 513-vertex reference sleeve's), or None to use ``edge_solref`` unscaled.
         flex_radius: Cloth thickness used for contact [m].
         grip_arc_deg: Angle of the armhole rim held by the clamp [deg].
         arc_in_pad_plane: Hold the rim in the pad's face plane (its opening beyond the pad
@@ -67,6 +96,7 @@ class SceneParams:
     mass: float = 0.03
     friction: float = 0.5
     edge_solref: float = 0.01
+    edge_reference_length: float | None = REFERENCE_EDGE_LENGTH
     flex_radius: float = 0.004
     grip_arc_deg: float = 120.0
     tilt_deg: float | None = None
@@ -84,6 +114,9 @@ class SceneParams:
     camera_fovy_deg: float = 60.0
 
     def __post_init__(self) -> None:
+        if self.edge_reference_length is not None and not self.edge_reference_length > 0:
+            msg = f"must be > 0 or None, got {self.edge_reference_length}"
+            raise ConfigError(None, "edge_reference_length", msg)
         if self.scene not in SCENE_NAMES:
             raise ConfigError(None, "scene", f"unknown scene {self.scene!r}", SCENE_NAMES)
         positive = (

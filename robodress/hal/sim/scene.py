@@ -22,7 +22,7 @@ from robodress.cloth import Garment, make_sleeve
 from robodress.errors import SimulationError, UnknownNameError
 from robodress.hal.sim import mjcf, placement
 from robodress.hal.sim.mannequin import BodyCapsule, Mannequin
-from robodress.hal.sim.params import SceneParams
+from robodress.hal.sim.params import SceneParams, edge_solref_for
 from robodress.hal.sim.scenes import SceneLayout, layout
 from robodress.hal.sim.settle import settle_key, settled_state
 from robodress.model import MujocoKinematics, RigModel, load_rig
@@ -173,7 +173,7 @@ def build_scene(
         params.mass,
         params.flex_radius,
         params.friction,
-        params.edge_solref,
+        edge_solref_for(params.edge_solref, garment.mean_edge_length, params.edge_reference_length),
         params.self_collision,
     )
     xml = mjcf.scene_xml(spec, flex, list(grips.values()))
