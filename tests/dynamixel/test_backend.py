@@ -144,6 +144,35 @@ def test_hardware_error_stops_every_servo_within_one_period(make, rig):
         assert not report.held
 
 
+def test_a_hardware_error_is_caught_in_its_cycle_even_when_every_state_read_is_lost(
+        make, rig, tmp_path):
+    be, emu = make(variant(tmp_path, read_retries=0), slack_ms=3.0)
+    with be:
+        q = be.read_state().q
+        for _ in range(12):  # enough replies for the measured timeouts
+            be.send_positions(q)
+            be.wait_for_tick()
+        emu.hardware_error(12, "overload")
+        emu.drop_next_replies(2)  # the state's Fast Sync Read and the probe's ping
+        with pytest.raises(ServoFaultError) as info:
+            be.wait_for_tick()
+        assert "servo 12 (r_shoulder_roll, XM540-W270): overload error" in str(info.value)
+        steps = [step[2] for step in be.bus_trace[-1]["steps"]]
+        assert steps == ["group read", "ping", "group read Hardware Error Status"]
+        be.reboot()
+        for _ in range(3):
+            be.send_positions(be.read_state().q)
+            be.wait_for_tick()
+        emu.hardware_error(4, "overheating")
+        emu.drop_next_replies(3)  # that status read too: pings find the Alert bit
+        with pytest.raises(ServoFaultError) as info:
+            be.wait_for_tick()
+        assert "servo 4 (l_elbow, XM430-W350): overheating error" in str(info.value)
+        steps = be.bus_trace[-1]["steps"]
+        assert ("ping", (4,), "status 0x80") in [s[2:] for s in steps]
+        assert steps[-1][2:] == ("read Hardware Error Status", (4,), "0x04")
+
+
 def test_hardware_error_with_torque_off_configured(make, rig, tmp_path):
     be, emu = make(variant(tmp_path, stop="torque_off"))
     with be:

@@ -144,6 +144,7 @@ class DynamixelBackend(Backend):
         self.events: list[BusEvent] = []
         #: Transactions of the recent cycles whose first state read failed (StateReader.trace).
         self.bus_trace: deque[dict] = deque(maxlen=500)
+        self._latencies_ms: deque[float] = deque(maxlen=100)  # group read reply times
         self.fast_sync_read = False
         self.layout: StateLayout | None = None
         self._reader: StateReader | None = None
@@ -194,7 +195,7 @@ class DynamixelBackend(Backend):
         self._reader = StateReader(bus, self.ids, self.layout, self.fast_sync_read,
                                    self.config.safety.read_retries, self._dt, self._clock,
                                    table.spec(Register.HARDWARE_ERROR_STATUS).address,
-                                   self.bus_trace)
+                                   self.bus_trace, self._latencies_ms)
         self._goals = bus.goal_writer(self._goal_address(), 4, self.ids)
         c = self.layout.columns
         self._cols = tuple(c[name] for name in (

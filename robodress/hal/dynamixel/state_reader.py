@@ -5,19 +5,26 @@ is missing are read again (up to ``retries`` times) while the tick leaves time
 for one more group read. A reply whose Realtime Tick lags the host clock by half
 a period or more is a late answer to an earlier read and is dropped.
 
-After a failed attempt the first missing servo is pinged once, to tell a lost
-reply from a servo that stopped answering (a silent servo cuts a Fast Sync Read
-reply where it sits in the chain). When the group reads are spent and servos are
-still missing, the time left before the deadline goes to pings of those servos:
-a ping is the cheapest transaction there is, and every status packet carries the
-Alert bit (0x80) of a servo with a hardware error, so a hardware error is seen in
-the cycle it happened even when no state came through. A servo that shows the
-Alert bit gets a 1-byte read of its Hardware Error Status when time still allows.
+A silent servo cuts a Fast Sync Read reply where it sits in the chain, so when
+two attempts in a row stop at the same servo (or no attempt is left), that servo is
+pinged once, to tell a lost reply from a servo that stopped answering. A first
+failure alone is not probed: it is far more often a lost or corrupted reply, and
+the retry is the better use of the time.
+
+When the group reads are spent and servos are still missing, the time left before
+the deadline goes to cheaper transactions that still reveal a hardware error: one
+group read of the 1-byte Hardware Error Status of the missing servos, then pings
+of those still unheard (every status packet carries the Alert bit, 0x80, of a
+servo with a hardware error), and a 1-byte read of the Hardware Error Status of a
+servo that showed the Alert bit. So a hardware error is seen in the cycle it
+happened even when no state came through.
 
 Timeouts follow the reply times measured on this bus: once enough group reads have
-completed, every packet timeout is capped at twice the slowest recent reply plus
-0.5 ms (never above the timeout computed from the wire and the port's latency), so
-a lost reply costs about what an answered one takes instead of the worst case.
+completed, every packet timeout is capped at twice the 90th percentile of the
+recent reply times plus 0.5 ms (never above the timeout computed from the wire and
+the port's latency), so a lost reply costs about what an answered one takes. A
+reply slower than that counts as lost; if it lands during the retry it is taken
+there (it is fresh), so a false loss costs one instruction.
 """
 
 from __future__ import annotations
@@ -39,6 +46,8 @@ log = logging.getLogger(__name__)
 TICK_WRAP = 32768
 #: Completed group reads needed before their times cap the timeouts.
 MIN_LATENCY_SAMPLES = 8
+#: New reply times after which the timeout cap is recomputed.
+CAP_REFRESH = 20
 
 
 @dataclass(frozen=True)
@@ -77,6 +86,7 @@ class StateReader:
         clock: Monotonic clock [s].
         hardware_error_address: Address of Hardware Error Status (read after an alert).
         trace: Where to keep the traces of failed cycles (a new deque when None).
+        latencies_ms: Reply times measured so far on this bus [ms] (kept across readers).
     """
 
     def __init__(
@@ -90,19 +100,21 @@ class StateReader:
         clock: Callable[[], float],
         hardware_error_address: int = 70,
         trace: deque | None = None,
+        latencies_ms: deque | None = None,
     ) -> None:
         self.bus, self.ids, self.layout, self.fast = bus, list(ids), layout, fast
         self.retries, self.control_dt, self.clock = retries, control_dt, clock
         self.hardware_error_address = hardware_error_address
         n = len(self.ids)
         self._position = {i: k for k, i in enumerate(self.ids)}
-        self._readers: dict[tuple[int, ...], tuple[GroupStateRead, np.ndarray]] = {}
+        self._readers: dict[tuple, tuple[GroupStateRead, np.ndarray]] = {}
         self._t_last = np.full(n, np.nan)  # when each servo's last fresh sample was read [s]
         self._tick_last = np.zeros(n, dtype=np.int64)
         self._tick_col = layout.columns["tick"]
         self._stale_ms = 500.0 * control_dt
         self._silent: set[int] = set()
-        self.latencies_ms: deque[float] = deque(maxlen=100)
+        self.latencies_ms: deque[float] = (deque(maxlen=100) if latencies_ms is None
+                                           else latencies_ms)
         #: The transactions of recent cycles whose first group read failed: dicts with
         #: ``started``, ``deadline`` [s] and ``steps`` [(t0, t1, what, ids, outcome)].
         self.trace: deque[dict] = deque(maxlen=200) if trace is None else trace
@@ -110,6 +122,8 @@ class StateReader:
         self._all = tuple(self.ids)
         self._all_valid = np.ones(n, dtype=bool)
         self._all_valid.flags.writeable = False
+        self._cap: float | None = None
+        self._cap_age = 0
 
     def _reader(self, ids: tuple[int, ...]) -> tuple[GroupStateRead, np.ndarray]:
         entry = self._readers.get(ids)
@@ -120,11 +134,20 @@ class StateReader:
             self._readers[ids] = entry
         return entry
 
+    def _note_latency(self, ms: float) -> None:
+        self.latencies_ms.append(ms)
+        self._cap_age += 1
+
     def timeout_cap_ms(self) -> float | None:
         """The measured bound on packet timeouts [ms], or None before enough replies."""
-        if len(self.latencies_ms) < MIN_LATENCY_SAMPLES:
+        n = len(self.latencies_ms)
+        if n < MIN_LATENCY_SAMPLES:
             return None
-        return max(2.0 * self.bus.port.latency_ms, 2.0 * max(self.latencies_ms) + 0.5)
+        if self._cap is None or self._cap_age >= CAP_REFRESH:
+            p90 = sorted(self.latencies_ms)[int(0.9 * (n - 1))]
+            self._cap = max(2.0 * self.bus.port.latency_ms, 2.0 * p90 + 0.5)
+            self._cap_age = 0
+        return self._cap
 
     def read(self, deadline: float, probe: bool = True,
              while_waiting: Callable[[], None] | None = None) -> CycleRead:
@@ -147,7 +170,7 @@ class StateReader:
             ticks = rows[:, self._tick_col]
             if not self._is_stale(slice(None), ticks, t0).any():
                 port.cap_ms = None
-                self.latencies_ms.append((self.clock() - t0) * 1e3)
+                self._note_latency((self.clock() - t0) * 1e3)
                 self._t_last[:] = t0
                 self._tick_last[:] = ticks
                 if self._silent:
@@ -167,6 +190,7 @@ class StateReader:
         alerts: dict[int, int | None] = {}
         answered: set[int] = set()
         pending = self.ids
+        last_break = None
         try:
             for attempt in range(self.retries + 1):
                 if attempt:
@@ -174,7 +198,7 @@ class StateReader:
                     t0 = self.clock()
                     self.bus.group_read(reader)
                 if len(pending) == n and not reader.missing:
-                    self.latencies_ms.append((self.clock() - t0) * 1e3)
+                    self._note_latency((self.clock() - t0) * 1e3)
                 elif self._steps is None:  # a failure: trace this cycle's transactions
                     self._steps = []
                     self.trace.append({"started": started, "deadline": deadline,
@@ -190,15 +214,17 @@ class StateReader:
                 if valid.all():
                     break
                 pending = [self.ids[k] for k in np.flatnonzero(~valid)]
-                # A servo that stops answering cuts the chain there: ping the first one
-                # missing (a lost reply costs one quick ping; a silent servo is named now).
-                first = pending[0]
-                if probe and first not in answered and first not in unresponsive:
-                    self._ping(first, answered, alerts, unresponsive, mark_silent=True)
-                if attempt == self.retries:
-                    break
                 timeout = self._reader(tuple(pending))[0].timeout_ms
-                if self.clock() + 1e-3 * (timeout if cap is None else min(timeout, cap)) > deadline:
+                last = (attempt == self.retries or self.clock() + 1e-3 * (
+                    timeout if cap is None else min(timeout, cap)) > deadline)
+                # A silent servo cuts the chain where it is: probe a break point that
+                # repeats, or the last one (a lone failure is mostly a lost reply).
+                first = pending[0]
+                if (probe and (first == last_break or last) and first not in answered
+                        and first not in unresponsive):
+                    self._ping(first, answered, alerts, unresponsive, mark_silent=True)
+                last_break = first
+                if last:
                     break
             if probe and not valid.all():
                 self._check_alerts(pending, deadline, answered, alerts, unresponsive)
@@ -258,10 +284,33 @@ class StateReader:
         model = 14 * port.tx_time_per_byte + 2.0 * port.latency_ms + port.slack_ms
         return 1e-3 * (model if port.cap_ms is None else min(model, port.cap_ms))
 
+    def _status_reader(self, ids: tuple[int, ...]) -> GroupStateRead:
+        key = ("status",) + ids
+        entry = self._readers.get(key)
+        if entry is None:
+            reader = self.bus.group_reader(self.hardware_error_address, 1, list(ids), self.fast)
+            entry = reader, np.empty(0, dtype=np.intp)
+            self._readers[key] = entry
+        return entry[0]
+
     def _check_alerts(self, pending: list[int], deadline: float, answered: set[int],
                       alerts: dict[int, int | None], unresponsive: list[int]) -> None:
-        """Ping the servos still missing while time allows; read the status of any alert."""
+        """Look for hardware errors among the servos still missing, while time allows."""
         todo = [i for i in pending if i not in answered and i not in unresponsive]
+        if not todo:
+            return
+        reader = self._status_reader(tuple(todo))
+        if self.clock() + 1e-3 * reader.capped_timeout_ms <= deadline:
+            t0 = self.clock()
+            self.bus.group_read(reader)
+            for i, data in reader.received.items():
+                answered.add(i)
+                if data[0]:
+                    alerts[i] = data[0]
+            if self._steps is not None:
+                self._steps.append((t0, self.clock(), "group read Hardware Error Status",
+                                    tuple(todo), f"{len(reader.received)} answered"))
+            todo = [i for i in todo if i not in answered]
         cost = self._ping_cost_s()
         while todo and self.clock() + cost <= deadline:
             i = todo.pop(0)

@@ -60,6 +60,7 @@ class ServoChain:
     stats: ChainStats = field(default_factory=ChainStats)
     boot_time: float = 0.0
     hold_next: int = 0
+    drop_next: int = 0
     _held: list[bytes] = field(default_factory=list)
 
     @classmethod
@@ -231,6 +232,10 @@ class ServoChain:
     def _fault(self, packet: bytes) -> bytes:
         self.stats.replies += 1
         f = self.faults
+        if self.drop_next > 0:
+            self.drop_next -= 1
+            self.stats.dropped += 1
+            return b""
         if f.drop_rate and self.rng.random() < f.drop_rate:
             self.stats.dropped += 1
             return b""

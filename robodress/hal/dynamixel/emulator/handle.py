@@ -155,6 +155,10 @@ class Emulator:
         """Hold back the next ``count`` replies; each comes out just before the reply after."""
         self.call("hold_next_reply", count)
 
+    def drop_next_replies(self, count: int = 1) -> None:
+        """Drop the next ``count`` replies (whatever they answer)."""
+        self.call("drop_next_replies", count)
+
     def ids(self) -> list[int]:
         return self.call("ids")  # type: ignore[return-value]
 

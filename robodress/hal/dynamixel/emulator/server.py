@@ -130,6 +130,9 @@ class _Control:
     def hold_next_reply(self, count: int = 1) -> None:
         self._chain.hold_next += count
 
+    def drop_next_replies(self, count: int = 1) -> None:
+        self._chain.drop_next += count
+
     def ids(self) -> list[int]:
         return sorted(self._chain.servos)
 
