@@ -20,6 +20,7 @@ from robodress.actions.solvers import SolverCache
 from robodress.cloth import feature_crossed, pierced
 from robodress.hal.base import JointState
 from robodress.ik import IKRequest, IKTerms, NoSafePoseError
+from robodress.perception.estimator import StaleEstimateError
 
 
 def limb_capsules(
@@ -68,6 +69,7 @@ class Align(ActionPrimitive):
         self.ever_pierced = False
         self.crossed = False
         self.stops = 0
+        self.stale_ticks = 0
 
     def start(self, ctx: ActionContext, state: JointState) -> None:
         super().start(ctx, state)
@@ -83,7 +85,14 @@ class Align(ActionPrimitive):
         self.last_dir: np.ndarray | None = None
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
-        obs = ctx.cloth_observation()
+        try:
+            obs = ctx.cloth_observation()
+        except StaleEstimateError as exc:
+            # No fresh view of the cloth: hold still until one comes, within the budget.
+            self.stale_ticks += 1
+            if self.elapsed(state) >= self.timeout:
+                return StepResult(None, Status.FAILED, "miss", f"cloth estimate stale: {exc}")
+            return StepResult(None, info={"stale": str(exc)}, stop=True)
         if obs is None:
             return StepResult(
                 None,

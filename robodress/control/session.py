@@ -23,6 +23,7 @@ from robodress.actions.track import Track
 from robodress.actions.traverse import Drag, Stretch
 from robodress.cloth import feature_crossed, pierced
 from robodress.control import metrics, tasks
+from robodress.control.cloth_feed import twin_cloth_feed
 from robodress.control.controller import Controller, RunResult
 from robodress.control.ticklog import TickLog
 from robodress.control.world import World, capsule_spheres
@@ -149,6 +150,8 @@ class TrialMetrics:
     sim_seconds: float
     wall_seconds: float
     actions: list[dict[str, Any]] = field(default_factory=list)
+    #: ``cloth_source: camera`` only: frames read and rejected, median frame time [ms].
+    camera: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -386,18 +389,17 @@ def run_trial(
     realtime: bool = False,
     on_tick: Callable[[int, dict], None] | None = None,
     rig: RigModel | None = None,
+    on_frame: Callable | None = None,
 ) -> tuple[TrialMetrics, TickLog]:
-    """Run one trial of ``task`` in the twin and measure it."""
+    """Run one trial of ``task`` in the twin and measure it.
+
+    With ``cloth_source: camera`` the actions see the garment only through the twin's
+    depth camera and the perception layer's estimate (see
+    :mod:`robodress.control.cloth_feed`); ``on_frame(frame, estimate)`` is then called
+    with every camera frame. The metrics always use the simulator's ground truth.
+    """
     from robodress.hal.sim import SimBackend, build_scene  # noqa: PLC0415
 
-    if task.cloth_source == "camera":
-        raise ConfigError(
-            task_path,
-            "cloth_source",
-            "camera needs the perception layer, which "
-            "this version does not have yet; use cloth_source: sim",
-            ["sim"],
-        )
     variation = variation or TrialVariation()
     rig = rig or load_rig(task.rig)
     q_start = pose_vector(rig, rig.home, task.poses[task.start_pose])
@@ -426,16 +428,33 @@ def run_trial(
     kin = MujocoKinematics(rig)
     try:
         with backend:
-            ctx = ActionContext(backend, rig, kin, world, rng)
+            feed = None
+            if task.cloth_source == "camera":
+                feed = twin_cloth_feed(
+                    task.camera, backend, kin, world.body_capsules, rng, on_frame
+                )
+            ctx = ActionContext(backend, rig, kin, world, rng, cloth=feed)
             observer = TrialObserver(backend, rig, kin, world)
 
             def hook(tick: int, record: dict) -> None:
+                if feed is not None:
+                    state = backend.read_state()
+                    estimate = feed.tick(state.stamp, state.q, backend.gripped)
+                    if estimate is not None:
+                        record["camera"] = {
+                            "stamp": estimate.stamp,
+                            "ok": estimate.ok,
+                            "points": estimate.n_points,
+                            "ms": round(estimate.timings["total"], 2),
+                        }
                 observer(tick, record)
                 if on_tick is not None:
                     on_tick(tick, record)
 
             run = Controller(ctx, ticklog, realtime=realtime, on_tick=hook).run(actions)
             result = final_metrics(task, run, observer, ticklog, backend, ctx)
+            if feed is not None:
+                result.camera = feed.stats.to_json()
     finally:
         ticklog.close()
     return result, ticklog

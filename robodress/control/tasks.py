@@ -154,6 +154,19 @@ class SuccessSpec(_Strict):
     require_crossing: bool = True
 
 
+class CameraSpec(_Strict):
+    """The depth camera that feeds alignment when ``cloth_source`` is ``camera``."""
+
+    fps: float = Field(30.0, gt=0.0, le=120.0, description="frames per second")
+    noise: bool = Field(True, description="twin only: add the OAK-like stereo depth noise")
+    render: Literal["auto", "gl", "cpu"] = Field(
+        "cpu",
+        description="twin only: depth from the CPU rasteriser (cloth and collision capsules, "
+        "the same on every machine) or the GL renderer (the whole scene)",
+    )
+    stride: int = Field(1, ge=1, le=8, description="use every n-th pixel row and column")
+
+
 class Task(_Strict):
     """One dressing task."""
 
@@ -165,6 +178,7 @@ class Task(_Strict):
     grips: list[GripSpec] = []
     hold: HoldSpec = HoldSpec()
     cloth_source: Literal["sim", "camera"] = "sim"
+    camera: CameraSpec = CameraSpec()
     start_pose: str = Field(description="a key of `poses`: the pose the scene is built in")
     poses: dict[str, dict[str, float]] = Field(description="named poses: joint -> [rad]")
     actions: list[Action] = Field(min_length=1)

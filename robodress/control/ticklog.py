@@ -7,7 +7,10 @@ Schema of each line (units: rad, rad/s, m, s):
 command sent (nq), ``clipped`` indices the safety filter clipped, ``held`` lag
 guard hold, ``step_ms`` wall time of the action's step, ``tick_ms`` wall time of
 the whole tick, ``info`` the action's own numbers (alignment: ``goal_dir``,
-``goal_value`` geodesic distance of the picked point, ``ik_ms``, ``reached``).
+``goal_value`` geodesic distance of the picked point, ``ik_ms``, ``reached``;
+``stale`` when the cloth estimate was too old to use). With ``cloth_source: camera``
+a tick that read a frame also has ``camera``: ``stamp`` of the frame, ``ok`` (the
+estimator accepted it), ``points`` cloth points used, ``ms`` frame-to-mesh time.
 
 A first line ``{"header": ...}`` names the task, rig, joints and control period.
 """

@@ -46,19 +46,21 @@ def test_the_run_folder_has_log_summary_and_plot(sleeve_run):
     assert {"tick", "t", "action", "q", "qd", "q_cmd", "clipped", "step_ms", "tick_ms"} <= set(tick)
 
 
-def test_a_camera_task_is_refused_until_the_perception_layer_exists(tmp_path):
-    from robodress.control.tasks import TASKS_DIR
+def test_a_camera_task_aligns_on_the_estimate_and_logs_its_frames(tmp_path):
+    from robodress.control.session import run_trial
+    from robodress.control.tasks import load_task
+    from robodress.control.ticklog import read_ticklog
 
-    text = (
-        (TASKS_DIR / "sleeve.yaml").read_text().replace("cloth_source: sim", "cloth_source: camera")
+    task = load_task("sleeve")
+    short = task.model_copy(
+        update={"cloth_source": "camera", "actions": task.actions[:1], "name": "camera"}
     )
-    task = tmp_path / "camera.yaml"
-    task.write_text(text)
-    out = subprocess.run(
-        [sys.executable, "-m", "robodress.cli", "sim", str(task), "--runs", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
+    frames = []
+    metrics, _ = run_trial(
+        short, run_dir=tmp_path, on_frame=lambda f, e, b: frames.append((f.stamp, e.ok))
     )
-    assert out.returncode == 2
-    assert "perception" in out.stderr and "cloth_source" in out.stderr
+    assert metrics.camera is not None and metrics.camera["frames"] == len(frames) > 10
+    assert all(ok for _, ok in frames)
+    _, ticks = read_ticklog(tmp_path / "ticks.jsonl")
+    logged = [t["camera"] for t in ticks if "camera" in t]
+    assert len(logged) == len(frames) and logged[0]["points"] > 0
