@@ -78,8 +78,9 @@ def braking_speed(distance: np.ndarray, a_max: np.ndarray, dt: float) -> np.ndar
     base = np.floor(v_cont / q)
     # The three candidate pieces m - 1, m, m + 1 at once (one leading axis).
     m = np.maximum(base + _PIECE_OFFSETS.reshape((3,) + (1,) * np.ndim(base)), 0.0)
-    v = distance / (dt * (m + 1.0)) + q * m / 2.0
-    on_piece = (v >= m * q - 1e-12) & (v <= (m + 1.0) * q + 1e-12)
+    m1, qm = m + 1.0, q * m  # each used twice (products commute exactly)
+    v = distance / (dt * m1) + qm / 2.0
+    on_piece = (v >= qm - 1e-12) & (v <= m1 * q + 1e-12)
     return np.maximum(0.0, np.where(on_piece, v, 0.0).max(axis=0))
 
 

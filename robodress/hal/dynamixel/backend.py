@@ -232,7 +232,7 @@ class DynamixelBackend(Backend):
             self._event("unresponsive", (i,), f"servo {i} ({info.joint}, {info.model}) "
                         "does not answer")
             log.error("servo %d (%s) does not answer", i, info.joint)
-        ok = bool(r.valid.all())
+        ok = r.complete
         self._store(r.values, r.valid, r.started, ok)
         v = r.values
         _, _, c_hw, c_temp, c_volt, c_wd = self._cols

@@ -278,8 +278,13 @@ class DynamixelBus:
 
     def write_values(self, writer: GoalSyncWrite, values: np.ndarray) -> None:
         """Send ``values`` (shape (n,), in the writer's id order) with ``writer``; no reply."""
-        with self._transaction():
+        if not self.is_open:
+            raise HardwareError(f"the bus on {self.port.port_name} is not open")
+        self.port.is_using = False  # as in _transaction, without the context manager's cost
+        try:
             result = writer.write(values)
+        finally:
+            self.port.is_using = False
         if result != COMM_SUCCESS:
             raise BusError("sync write", None, result)
 

@@ -109,7 +109,7 @@ class ServoFaultError(HardwareError):
         super().__init__(f"safe stop: {report}")
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ReadOutcome:
     """One cycle's state read as the safety layer sees it; arrays in the layer's servo order.
 
@@ -155,6 +155,9 @@ class SafetyLimits:
     voltage_min_v: float = 10.0
     voltage_max_v: float = 14.8
     voltage_warn_margin_v: float = 0.5
+
+
+_GO_ON = Verdict(None)
 
 
 class SafetyLayer:
@@ -224,7 +227,7 @@ class SafetyLayer:
             self.failed_cycles = 0
             self.last_read_ok = True
             self.last_ok_read = r.time
-            return Verdict(self.stopped, tuple(warnings))
+            return Verdict(self.stopped, tuple(warnings)) if warnings or self.stopped else _GO_ON
         self.failed_cycles += 1
         self.last_read_ok = False
         silent = [ServoFault(self.servos[i], "unresponsive") for i in r.unresponsive

@@ -478,9 +478,9 @@ class GoalSyncWrite(GroupSyncWrite):
                  ids: list[int]) -> None:
         super().__init__(port, ph, address, size)
         self.ids = list(ids)
-        self._params = np.zeros((len(ids), 1 + size), dtype=np.uint8)
-        self._params[:, 0] = ids
-        self._dtype = np.dtype(f"<u{size}")
+        # One packed record per servo, as on the wire: id, then the value (little-endian).
+        self._params = np.zeros(len(ids), dtype=np.dtype([("id", "u1"), ("value", f"<u{size}")]))
+        self._params["id"] = ids
         self._mask = (1 << (8 * size)) - 1
         self._template: bytearray | None = None
         self._tail = b""
@@ -488,8 +488,8 @@ class GoalSyncWrite(GroupSyncWrite):
 
     def write(self, values: np.ndarray) -> int:
         """Send ``values`` (shape (n,), in ``ids`` order); returns the SDK result."""
-        raw = (np.asarray(values, dtype=np.int64) & self._mask).astype(self._dtype)
-        self._params[:, 1:] = raw.view(np.uint8).reshape(len(self.ids), self.data_length)
+        raw = np.asarray(values, dtype=np.int64) & self._mask  # two's complement
+        self._params["value"] = raw
         body = self._params.tobytes()
         pkt = self._template
         if pkt is None or (self._tail + body).find(b"\xff\xff\xfd") >= 0:

@@ -5,11 +5,11 @@ is missing are read again (up to ``retries`` times) while the tick leaves time
 for one more group read. A reply whose Realtime Tick lags the host clock by half
 a period or more is a late answer to an earlier read and is dropped.
 
-A silent servo cuts a Fast Sync Read reply where it sits in the chain, so when
-two attempts in a row stop at the same servo (or no attempt is left), that servo is
-pinged once, to tell a lost reply from a servo that stopped answering. A first
-failure alone is not probed: it is far more often a lost or corrupted reply, and
-the retry is the better use of the time.
+A silent servo cuts a Fast Sync Read reply where it sits in the chain, so when a
+reply stops part-way, when two attempts in a row stop at the same servo, or when
+no attempt is left, the first missing servo is pinged once, to tell a lost reply
+from a servo that stopped answering. A reply lost whole is not probed at once: it
+is far more often just that, and the retry is the better use of the time.
 
 When the group reads are spent and servos are still missing, the time left before
 the deadline goes to cheaper transactions that still reveal a hardware error: one
@@ -50,7 +50,7 @@ MIN_LATENCY_SAMPLES = 8
 CAP_REFRESH = 20
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class CycleRead:
     """What one cycle's read got.
 
@@ -63,6 +63,7 @@ class CycleRead:
             without fresh data whose status packet showed the Alert bit.
         unresponsive: Ids that did not answer a ping this cycle.
         newly_silent: Those of them that were answering before.
+        complete: Every servo has fresh data (``valid.all()``).
     """
 
     values: np.ndarray
@@ -71,6 +72,7 @@ class CycleRead:
     alerts: dict[int, int | None] = field(default_factory=dict)
     unresponsive: tuple[int, ...] = ()
     newly_silent: tuple[int, ...] = ()
+    complete: bool = False
 
 
 class StateReader:
@@ -108,7 +110,8 @@ class StateReader:
         n = len(self.ids)
         self._position = {i: k for k, i in enumerate(self.ids)}
         self._readers: dict[tuple, tuple[GroupStateRead, np.ndarray]] = {}
-        self._t_last = np.full(n, np.nan)  # when each servo's last fresh sample was read [s]
+        # When each servo's last fresh sample was read [s]; +inf: never (nothing is stale).
+        self._t_last = np.full(n, np.inf)
         self._tick_last = np.zeros(n, dtype=np.int64)
         self._tick_col = layout.columns["tick"]
         self._stale_ms = 500.0 * control_dt
@@ -175,7 +178,7 @@ class StateReader:
                 self._tick_last[:] = ticks
                 if self._silent:
                     self._silent.clear()
-                return CycleRead(rows, self._all_valid, started)
+                return CycleRead(rows, self._all_valid, started, {}, (), (), True)
         return self._read_rest(started, deadline, probe, cap, reader, where, t0)
 
     def _read_rest(self, started: float, deadline: float, probe: bool, cap: float | None,
@@ -217,10 +220,12 @@ class StateReader:
                 timeout = self._reader(tuple(pending))[0].timeout_ms
                 last = (attempt == self.retries or self.clock() + 1e-3 * (
                     timeout if cap is None else min(timeout, cap)) > deadline)
-                # A silent servo cuts the chain where it is: probe a break point that
-                # repeats, or the last one (a lone failure is mostly a lost reply).
+                # A silent servo cuts the chain where it is: probe a cut chain, a break
+                # point that repeats, or the last one (a reply lost whole is mostly just
+                # that: the retry is the better use of the time).
                 first = pending[0]
-                if (probe and (first == last_break or last) and first not in answered
+                cut = 0 < len(reader.ids) - len(reader.missing)
+                if (probe and (cut or first == last_break or last) and first not in answered
                         and first not in unresponsive):
                     self._ping(first, answered, alerts, unresponsive, mark_silent=True)
                 last_break = first
@@ -239,7 +244,8 @@ class StateReader:
         self._tick_last[valid] = values[valid, self._tick_col]
         if not valid.all():
             log.debug("state read at %.4f: no valid data from %s", started, pending)
-        return CycleRead(values, valid, started, alerts, tuple(unresponsive), newly)
+        return CycleRead(values, valid, started, alerts, tuple(unresponsive), newly,
+                         bool(valid.all()))
 
     def _decode(self, reader: GroupStateRead, where: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(rows, their positions in q order) of the servos ``reader`` got data from."""
@@ -255,8 +261,7 @@ class StateReader:
     def _is_stale(self, where: np.ndarray | slice, ticks: np.ndarray, t_read: float) -> np.ndarray:
         """True where a reply's Realtime Tick lags the host clock by half a period or more."""
         advance_ms = (ticks - self._tick_last[where]) % TICK_WRAP
-        with np.errstate(invalid="ignore"):  # never sampled: NaN compares False
-            return advance_ms < (t_read - self._t_last[where]) * 1000.0 - self._stale_ms
+        return advance_ms < (t_read - self._t_last[where]) * 1000.0 - self._stale_ms
 
     def _ping(self, dxl_id: int, answered: set[int], alerts: dict[int, int | None],
               unresponsive: list[int], mark_silent: bool = False) -> bool:
