@@ -47,6 +47,7 @@ from robodress.perception.extrinsics import (
     pose_error,
     solve_marker_extrinsics,
 )
+from robodress.safety import JointLimits
 from robodress.tools.common import EXIT_OK, EXIT_PROBLEM, confirm, emit_json, run_tool
 
 #: Grabs one colour image and its intrinsics, quickly: (rgb (h, w, 3) uint8, K (3, 3)).
@@ -181,6 +182,8 @@ def move_to(
     ``timeout_s`` [s] passes. Returns the measured q.
 
     Raises:
+        ConfigError: The goal is outside the backend's limits (the hw_config's limits
+            and calibrated ranges can be tighter than the rig's).
         PlanningError: No collision-free path. HardwareError: The goal is not reached.
     """
     from robodress.planning.planner import plan_trajectory
@@ -189,6 +192,12 @@ def move_to(
     joints = np.asarray(joints, dtype=int)
     goal = q_start.copy()  # the other joints hold their last command
     goal[joints] = np.asarray(q_goal, float)[joints]
+    lim = backend.limits
+    outside = np.flatnonzero((goal < lim.q_min) | (goal > lim.q_max))
+    if len(outside):
+        text = ", ".join(f"{backend.rig.joint_names[i]}={goal[i]:.3f} not in "
+                         f"[{lim.q_min[i]:.3f}, {lim.q_max[i]:.3f}]" for i in outside)
+        raise ConfigError(None, "poses", f"outside this backend's joint limits: {text}")
     traj, _ = plan_trajectory(backend.rig, q_start, goal, backend.limits, rng, joints=joints,
                               dt=backend.control_dt)
     for q in traj.q[1:]:
@@ -207,6 +216,32 @@ def move_to(
     )
 
 
+def settle(
+    backend: Backend, hold_s: float, tol: float = 0.02, still: float = 0.02,
+    timeout_s: float = 5.0,
+) -> np.ndarray:
+    """Hold the last command until the arm has been at it and still for ``hold_s`` [s].
+
+    At it: every joint within ``tol`` [rad]; still: every speed below ``still`` [rad/s].
+    Returns the measured q.
+
+    Raises:
+        HardwareError: The arm does not come to rest within ``timeout_s`` [s].
+    """
+    goal = backend.filter.hold()
+    need = max(1, int(round(hold_s / backend.control_dt)))
+    calm = 0
+    for _ in range(need + int(np.ceil(timeout_s / backend.control_dt))):
+        backend.send_positions(goal)
+        backend.wait_for_tick()
+        state = backend.read_state()
+        ok = np.max(np.abs(state.q - goal)) < tol and np.max(np.abs(state.qd)) < still
+        calm = calm + 1 if ok else 0
+        if calm >= need:
+            return state.q
+    raise HardwareError(f"the arm did not come to rest at the pose within {timeout_s:g} s")
+
+
 def take_samples(
     backend: Backend,
     grab: Grab,
@@ -218,7 +253,7 @@ def take_samples(
     settle_s: float = 0.5,
     say: Callable[[str], None] = lambda _: None,
 ) -> tuple[list[Sample], np.ndarray]:
-    """Visit every target, settle, grab an image; then detect the marker in every image.
+    """Visit every target, wait until the arm rests (:func:`settle`), grab; then detect.
 
     ``grab`` runs between two ticks and must return well within the servos' Bus Watchdog
     (a queued camera frame); the detections (tens of ms each) wait until the arm has
@@ -228,10 +263,7 @@ def take_samples(
     chain = backend.rig.effector(effector).chain
     for i, q_goal in enumerate(targets):
         move_to(backend, q_goal, chain, rng)
-        for _ in range(max(1, int(round(settle_s / backend.control_dt)))):
-            backend.send_positions(backend.filter.q_cmd)
-            backend.wait_for_tick()
-        q = backend.read_state().q
+        q = settle(backend, settle_s)
         image, K = grab()
         shots.append((q, image, K))
         say(f"  pose {i} reached")
@@ -302,14 +334,17 @@ def suggest_targets(
     kin: MujocoKinematics, q_start: np.ndarray, effector: str, marker: MarkerSpec,
     T_world_camera: np.ndarray, K: np.ndarray, size: tuple[int, int], n: int,
     rng: np.random.Generator, avoid: np.ndarray | None = None, max_tilt_deg: float = 45.0,
+    limits: JointLimits | None = None,
 ) -> list[np.ndarray]:
     """``n`` poses of ``effector``'s arm where the camera sees the marker face-on enough.
 
     The marker must project inside the image (40 px margin) facing the camera within
     ``max_tilt_deg``, the spheres stay 1 cm apart, and the marker body keeps 12 cm from
-    the ``avoid`` points (e.g. the cloth, shape (k, 3)).
+    the ``avoid`` points (e.g. the cloth, shape (k, 3)). Joints are drawn within
+    ``limits`` (a backend's, which the hw_config may tighten; default the rig's).
     """
     rig = kin.rig
+    lim = JointLimits.from_rig(rig) if limits is None else limits
     chain = list(rig.effector(effector).chain)
     T_cw = np.linalg.inv(T_world_camera)
     w, h = size
@@ -318,7 +353,7 @@ def suggest_targets(
         if len(out) == n:
             break
         q = q_start.copy()
-        q[chain] = rng.uniform(rig.q_min[chain], rig.q_max[chain])
+        q[chain] = rng.uniform(lim.q_min[chain], lim.q_max[chain])
         fk = kin.body_pose(q, marker.body)
         T_cm = T_cw @ make_transform(fk.R_world_site, fk.p_world) @ marker.T_body_marker
         p = T_cm[:3, 3]
@@ -433,7 +468,8 @@ def run_sim(args: argparse.Namespace, say: Callable[[str], None]) -> dict[str, A
             targets = plan_targets(plan, rig, q0)
         else:
             targets = suggest_targets(kin, q0, plan.effector, plan.marker, T_true, K, (w, h),
-                                      args.n_poses, rng, avoid=ms.scene.vertices(d))
+                                      args.n_poses, rng, avoid=ms.scene.vertices(d),
+                                      limits=backend.limits)
         check_targets(kin, targets, args.poses)
         say(f"twin: {len(targets)} poses of {plan.effector}, images {w}x{h}")
         samples, K = take_samples(backend, lambda: (renderer.rgb(d, cam), K), targets, kin,

@@ -167,16 +167,18 @@ def test_hardware_procedure_on_emulated_servos(marker_scene, renderer, rig, tmp_
     data = ms.scene.make_data()
     cam, T_true, K = camera_pose(ms, data)
     kin = MujocoKinematics(rig)
-    rng = np.random.default_rng(3)
-    targets = tool.suggest_targets(kin, ms.scene.q_start, "r_hand", ms.marker, T_true, K, (W, H),
-                                   8, rng, avoid=ms.scene.vertices(data))
-    # the twin's software renderer takes longer than a camera read: a slower watchdog
+    # the twin's software renderer takes longer than a camera read (a slower watchdog), and
+    # shares two cores with the emulated bus (more timeout slack, more failed cycles allowed)
     cfg = yaml.safe_load(REFERENCE_CONFIG.read_text())
     cfg["calibration"] = str((REFERENCE_CONFIG.parent / cfg["calibration"]).resolve())
-    cfg["safety"]["watchdog_ms"] = 1000
+    cfg["safety"].update(watchdog_ms=1000, max_failed_cycles=20)
     hw = tmp_path / "rig.yaml"
     hw.write_text(yaml.safe_dump(cfg))
-    backend, emu = emulated_backend(rig, hw, q=ms.scene.q_start, mode="process")
+    backend, emu = emulated_backend(rig, hw, q=ms.scene.q_start, mode="process", slack_ms=20.0)
+    rng = np.random.default_rng(3)
+    # within the backend's limits: the calibrated ranges are tighter than the rig's
+    targets = tool.suggest_targets(kin, ms.scene.q_start, "r_hand", ms.marker, T_true, K, (W, H),
+                                   8, rng, avoid=ms.scene.vertices(data), limits=backend.limits)
 
     def grab() -> tuple[np.ndarray, np.ndarray]:
         data.qpos[: rig.nq] = backend.read_state().q
@@ -187,6 +189,10 @@ def test_hardware_procedure_on_emulated_servos(marker_scene, renderer, rig, tmp_
         with backend:
             samples, _ = tool.take_samples(backend, grab, targets, kin, "r_hand", ms.marker, rng,
                                            settle_s=0.1)
+            beyond, elbow = targets[0].copy(), rig.joint_index("r_elbow")
+            beyond[elbow] = backend.limits.q_max[elbow] + 0.1
+            with pytest.raises(ConfigError, match="outside this backend's joint limits: r_elbow"):
+                tool.move_to(backend, beyond, rig.effector("r_hand").chain, rng)
     finally:
         emu.stop()
     # the pose search does not test occlusion (here the arm's own links hide one marker)
