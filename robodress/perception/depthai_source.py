@@ -164,6 +164,17 @@ class DepthaiCamera:
         self._pipeline: Any = None
         self._queue: Any = None
 
+    @classmethod
+    def from_entry(cls, entry: Any, **kwargs: Any) -> DepthaiCamera:
+        """The OAK a hw_config's ``camera`` entry describes (its serial and pose).
+
+        ``kwargs`` go to the constructor (size, fps, frame_id, timeout_s).
+        """
+        if not str(entry.kind).lower().startswith("oak"):
+            raise ConfigError(None, "camera.kind", f"{entry.kind!r} is not an OAK camera",
+                              ["oak-d", "oak-d-lite", "oak-d-pro"])
+        return cls(np.asarray(entry.T_world_camera, float), serial=entry.serial, **kwargs)
+
     def _open_device(self, dai: ModuleType) -> Any:
         found = dai.Device.getAllAvailableDevices()
         ids = [d.getDeviceId() for d in found]

@@ -141,6 +141,18 @@ def test_points_match_depthai_point_cloud_on_the_host():
     assert cloud.getMinZ() == pytest.approx(0.8) and cloud.getMaxZ() == pytest.approx(1.2)
 
 
+def test_camera_from_the_hw_config_entry(rig):
+    from robodress.hal.dynamixel.config import load_hw_config
+    from robodress.hal.dynamixel.emulator.rig import REFERENCE_CONFIG
+
+    entry = load_hw_config(REFERENCE_CONFIG, rig).file.camera
+    cam = DepthaiCamera.from_entry(entry, size=(1280, 720))
+    assert np.allclose(cam.T_world_camera, entry.T_world_camera) and cam.serial == entry.serial
+    assert cam.size == (1280, 720)
+    with pytest.raises(ConfigError, match="camera.kind: 'realsense' is not an OAK"):
+        DepthaiCamera.from_entry(entry.model_copy(update={"kind": "realsense"}))
+
+
 def test_missing_depthai_names_the_camera_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "depthai", None)
     with pytest.raises(DependencyError, match=r'pip install "robodress\[camera\]"'):
