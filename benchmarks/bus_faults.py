@@ -27,7 +27,11 @@ Figures:
 - ``silent_servo_detect_ms``: worst time from the emulator silencing a servo to the
   backend reporting that id as unresponsive (the safe stop follows separately).
 
-Usage: python benchmarks/bus_faults.py [--quick] [--json] [--cycles N] [--seed S]
+Every cycle whose first state read failed is traced (its transactions, their
+times and outcomes); the traces of the late stops are printed, and ``--trace N``
+prints those of the first N cycles whose read failed altogether.
+
+Usage: python benchmarks/bus_faults.py [--quick] [--json] [--cycles N] [--seed S] [--trace N]
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import json
 import logging
 import threading
 import time
+from collections import deque
 
 import numpy as np
 
@@ -141,6 +146,8 @@ def main() -> None:  # noqa: C901 - one benchmark loop
     ap.add_argument("--json", action="store_true", help="print one JSON object last")
     ap.add_argument("--cycles", type=int, default=None)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--trace", type=int, default=0,
+                    help="print the transactions of this many cycles whose state read failed")
     args = ap.parse_args()
     logging.basicConfig(level=logging.CRITICAL)
     logging.getLogger(__name__).setLevel(logging.WARNING)
@@ -151,6 +158,7 @@ def main() -> None:  # noqa: C901 - one benchmark loop
     be, emu = emulated_backend(rig, mode="process", options=EmulatorOptions(seed=args.seed),
                                slack_ms=4.0)
     config, dt = be.config, be.control_dt
+    be.bus_trace = deque(maxlen=100_000)  # every failed read of the run, for the summary
     inj = Injector(emu, be.ids, np.random.default_rng(args.seed + 1), mean_gap_s=2.0)
     cycles = crashes = reconnect_failures = 0
     stops: list[dict] = []
@@ -229,18 +237,23 @@ def main() -> None:  # noqa: C901 - one benchmark loop
             in_one += 1
         else:
             late.append((dxl_id, t_inj, s))
+    def print_trace(c: dict) -> None:
+        print(f"  failed read from {c['started']:.4f} (deadline "
+              f"+{(c['deadline'] - c['started']) * 1e3:.1f} ms, timeout cap {c['cap_ms']} ms, "
+              f"complete: {c.get('complete')}, alerts: {c.get('alerts')})")
+        for t0, t1, what, ids, outcome in c["steps"]:
+            print(f"    +{(t0 - c['started']) * 1e3:6.2f} ms {what} {list(ids)}: "
+                  f"{outcome} ({(t1 - t0) * 1e3:.2f} ms)")
+
+    for c in [c for c in be.bus_trace if not c.get("complete")][: args.trace]:
+        print_trace(c)
     for dxl_id, t_inj, s in late:
         print(f"late: servo {dxl_id} fault at {t_inj:.4f}, tick {s['tick']:.4f} "
               f"(+{(s['tick'] - t_inj) * 1e3:.1f} ms), stop {s['stop_time']:.4f} "
               f"(+{(s['stop_time'] - t_inj) * 1e3:.1f} ms): {s['reason']}")
         for c in be.bus_trace:
             if t_inj - dt <= c["started"] <= s["stop_time"]:
-                print(f"  failed read from {c['started']:.4f} (deadline "
-                      f"+{(c['deadline'] - c['started']) * 1e3:.1f} ms, timeout cap "
-                      f"{c['cap_ms']} ms)")
-                for t0, t1, what, ids, outcome in c["steps"]:
-                    print(f"    +{(t0 - c['started']) * 1e3:6.2f} ms {what} {list(ids)}: "
-                          f"{outcome} ({(t1 - t0) * 1e3:.2f} ms)")
+                print_trace(c)
     detect = []
     for kind, dxl_id, t_sil in events:
         if kind != "silent":
@@ -260,6 +273,12 @@ def main() -> None:  # noqa: C901 - one benchmark loop
     print(f"hardware errors injected: {len(hw_inj)}, stopped in the first cycle after the fault: "
           f"{in_one}; fault -> stop max {max(latencies, default=float('nan')) * 1e3:.1f} ms, "
           f"median {np.median(latencies) * 1e3 if latencies else float('nan'):.1f} ms")
+    failed = list(be.bus_trace)
+    recovered = sum(1 for c in failed if c.get("complete"))
+    by_fallback = sum(1 for c in failed if not c.get("complete") and c.get("alerts"))
+    print(f"cycles whose first state read failed: {len(failed)}; state complete after "
+          f"retries: {recovered}; hardware errors found by the fallback (no state): "
+          f"{by_fallback}")
     print(f"silent servos: {n_silent}, detected within 2 periods: "
           f"{sum(d <= 2 * dt for d in detect)}, worst {silent_ms:.1f} ms")
     if args.json:
@@ -275,6 +294,9 @@ def main() -> None:  # noqa: C901 - one benchmark loop
             "silent_servo_detect_ms": round(silent_ms, 2),
             "goals_checked": checked,
             "comm_safe_stops": comm_stops,
+            "failed_first_reads": len(failed),
+            "failed_first_reads_recovered": recovered,
+            "hw_errors_found_without_state": by_fallback,
         }))
 
 

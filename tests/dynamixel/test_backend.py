@@ -130,8 +130,12 @@ def test_hardware_error_stops_every_servo_within_one_period(make, rig):
         assert stopped.kind == "stop" and stopped.time - t_fault <= DT + 0.006
         assert "servo 4 (l_elbow, XM430-W350): overload error (Hardware Error Status 0x20)" in str(
             info.value)
-        time.sleep(0.05)
-        goals, present = ticks_of(emu, be, "Goal Position"), ticks_of(emu, be)
+        end = time.monotonic() + 0.3  # a moving servo needs its braking distance to settle
+        while True:
+            goals, present = ticks_of(emu, be, "Goal Position"), ticks_of(emu, be)
+            if np.abs(goals - present).max() <= 2 or time.monotonic() > end:
+                break
+            time.sleep(0.01)
         assert np.abs(goals - present).max() <= 2  # everyone holds where it is
         assert emu.get(4, "Torque Enable") == 0  # the servo's own Shutdown
         with pytest.raises(ServoFaultError):

@@ -246,14 +246,17 @@ class SafetyLayer:
 
     def _flagged(self, r: ReadOutcome, mask: np.ndarray) -> list[int]:
         """Servo positions where ``mask`` holds and the read was valid."""
-        return np.flatnonzero(mask & r.valid).tolist() if mask.any() else []
+        return np.flatnonzero(mask & r.valid).tolist() if np.count_nonzero(mask) else []
 
     def _hardware_faults(self, r: ReadOutcome) -> list[ServoFault]:
+        hw = r.hardware_error
+        if not r.alerts and (hw is None or not np.count_nonzero(hw)):
+            return []  # the usual read: no error anywhere
         faults = []
         seen = set()
-        if r.valid is not None and r.hardware_error is not None:
-            for k in self._flagged(r, r.hardware_error != 0):
-                bits = int(r.hardware_error[k])
+        if r.valid is not None and hw is not None:
+            for k in self._flagged(r, hw != 0):
+                bits = int(hw[k])
                 faults.append(ServoFault(self.order[k], "hardware_error", bits,
                                          decode_hardware_error(bits)))
                 seen.add(self.order[k].dxl_id)

@@ -119,7 +119,8 @@ class StateReader:
         self.latencies_ms: deque[float] = (deque(maxlen=100) if latencies_ms is None
                                            else latencies_ms)
         #: The transactions of recent cycles whose first group read failed: dicts with
-        #: ``started``, ``deadline`` [s] and ``steps`` [(t0, t1, what, ids, outcome)].
+        #: ``started``, ``deadline`` [s], ``cap_ms``, ``steps`` [(t0, t1, what, ids,
+        #: outcome)], and at the end ``complete`` (all state read) and ``alerts``.
         self.trace: deque[dict] = deque(maxlen=200) if trace is None else trace
         self._steps: list | None = None
         self._all = tuple(self.ids)
@@ -171,7 +172,7 @@ class StateReader:
         if reader.fast and not reader.missing:  # the usual cycle: everything, first time
             rows = self.layout.unpack_rows(reader.reply, 10, reader.stride, len(self.ids))
             ticks = rows[:, self._tick_col]
-            if not self._is_stale(slice(None), ticks, t0).any():
+            if not np.count_nonzero(self._is_stale(slice(None), ticks, t0)):
                 port.cap_ms = None
                 self._note_latency((self.clock() - t0) * 1e3)
                 self._t_last[:] = t0
@@ -235,6 +236,8 @@ class StateReader:
                 self._check_alerts(pending, deadline, answered, alerts, unresponsive)
         finally:
             port.cap_ms = None
+            if self._steps is not None:
+                self.trace[-1].update(complete=bool(valid.all()), alerts=dict(alerts))
             self._steps = None
         newly = tuple(i for i in unresponsive if i not in self._silent)
         self._silent.update(unresponsive)
