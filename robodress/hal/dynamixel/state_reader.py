@@ -24,7 +24,9 @@ completed, every packet timeout is capped at twice the 90th percentile of the
 recent reply times plus 0.5 ms (never above the timeout computed from the wire and
 the port's latency), so a lost reply costs about what an answered one takes. A
 reply slower than that counts as lost; if it lands during the retry it is taken
-there (it is fresh), so a false loss costs one instruction.
+there (it is fresh), so a false loss costs one instruction. Only the probe that
+names a servo unresponsive waits the full timeout, so a slow reply is never
+reported as a silent servo.
 """
 
 from __future__ import annotations
@@ -274,7 +276,12 @@ class StateReader:
             True if it answered.
         """
         t0 = self.clock()
-        status = self.bus.ping_status(dxl_id)
+        port = self.bus.port
+        cap, port.cap_ms = port.cap_ms, None if mark_silent else port.cap_ms
+        try:  # a probe that names a silent servo waits the full timeout: no false reports
+            status = self.bus.ping_status(dxl_id)
+        finally:
+            port.cap_ms = cap
         if self._steps is not None:
             self._steps.append((t0, self.clock(), "ping", (dxl_id,),
                                 "lost" if status is None else f"status 0x{status:02x}"))
