@@ -487,7 +487,7 @@ def run_sim(args: argparse.Namespace, say: Callable[[str], None]) -> dict[str, A
 
 def run_hardware(args: argparse.Namespace, say: Callable[[str], None]) -> dict[str, Any]:
     """The procedure on the rig with an OAK; the report."""
-    from robodress.hal.dynamixel import DynamixelBackend
+    from robodress.hal.dynamixel import DynamixelBackend, DynamixelBus
     from robodress.hal.dynamixel.config import load_hw_config
     from robodress.perception.depthai_source import DepthaiCamera
 
@@ -500,7 +500,9 @@ def run_hardware(args: argparse.Namespace, say: Callable[[str], None]) -> dict[s
     serial = args.serial or (entry.serial if entry else None)
     kin = MujocoKinematics(rig)
     camera = DepthaiCamera(np.eye(4), size=tuple(args.size), serial=serial)
-    backend = DynamixelBackend(rig, config, speed_scale=args.speed)
+    port = args.port or config.file.port
+    bus = DynamixelBus(port, config.file.baud, config.file.latency_ms)
+    backend = DynamixelBackend(rig, config, bus=bus, speed_scale=args.speed)
 
     def grab() -> tuple[np.ndarray, np.ndarray]:
         camera.read()  # a frame exposed while the arm was still settling
@@ -543,6 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--sim", action="store_true", help="run in the twin (rendered marker)")
     parser.add_argument("--hw", help="hardware config (the rig and its camera entry)")
     parser.add_argument("--rig", help="rig MJCF (default: the reference rig)")
+    parser.add_argument("--port", help="serial port (overrides the hw_config's)")
     parser.add_argument("--poses", help="plan YAML: effector, marker, poses (see --help)")
     parser.add_argument("--out", type=Path, help="write the result YAML here")
     parser.add_argument("--write-hw", action="store_true",

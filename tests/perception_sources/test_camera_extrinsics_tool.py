@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import mujoco
@@ -202,3 +203,39 @@ def test_hardware_procedure_on_emulated_servos(marker_scene, renderer, rig, tmp_
     sol = tool.solve(samples, K, ms.marker)
     dt, dr = pose_error(sol.result.T_world_camera, T_true)
     assert dt < 0.003 and dr < 0.1
+
+
+@pytest.mark.hardware
+@pytest.mark.skipif(
+    not (os.environ.get("ROBODRESS_HW_CONFIG") and os.environ.get("ROBODRESS_EXTRINSICS_PLAN")),
+    reason="needs the rig (ROBODRESS_HW_CONFIG), a plan (ROBODRESS_EXTRINSICS_PLAN) and an OAK",
+)
+def test_extrinsics_on_the_rig(tmp_path, capsys):
+    argv = ["--hw", os.environ["ROBODRESS_HW_CONFIG"], "--poses",
+            os.environ["ROBODRESS_EXTRINSICS_PLAN"], "--yes", "--json",
+            "--out", str(tmp_path / "camera.yaml")]
+    if os.environ.get("ROBODRESS_PORT"):
+        argv += ["--port", os.environ["ROBODRESS_PORT"]]
+    assert tool.main(argv) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(report["used"]) >= 4 and report["residual_mm_max"] < 10.0
+    assert (tmp_path / "camera.yaml").is_file()
+
+
+def test_hardware_mode_without_an_oak_stops_before_moving(tmp_path, rig, capsys):
+    dai = pytest.importorskip("depthai")
+    if dai.Device.getAllAvailableDevices():
+        pytest.skip("an OAK is connected")
+    from robodress.hal.dynamixel.emulator import Emulator
+    from robodress.hal.dynamixel.emulator.rig import specs_for_config
+
+    config = load_hw_config(REFERENCE_CONFIG, rig)
+    plan = write_plan(tmp_path, {"poses": [{"r_elbow": 1.0}, {"r_elbow": 1.4}, {"r_elbow": 0.8}]})
+    with Emulator(specs_for_config(config, rig.home), mode="thread") as emu:
+        argv = ["--hw", str(REFERENCE_CONFIG), "--port", emu.port, "--poses", plan, "--yes"]
+        assert tool.main(argv) == 1
+        assert "no OAK device found" in capsys.readouterr().err
+        emu.sync()
+        assert all(emu.get(i, "Torque Enable") == 0 for i in config.ids)
+    assert tool.main(["--hw", str(REFERENCE_CONFIG)]) == 2
+    assert "pass --poses" in capsys.readouterr().err
