@@ -31,7 +31,7 @@ from robodress.perception.camera import DepthFrame
 from robodress.perception.pointcloud import check_frame, frame_cloud
 from robodress.perception.registration import RegistrationSettings, TemplateRegistration
 from robodress.perception.segmentation import Capsule, segment_cloth
-from robodress.perception.visibility import CameraView
+from robodress.perception.visibility import CameraView, empty_pixels
 
 log = logging.getLogger(__name__)
 
@@ -61,21 +61,38 @@ class EstimatorSettings:
         registration: Weights and gates of the template fit.
         workspace: (lo (3,), hi (3,)) world box holding the cloth [m], or None.
         margin: Points closer than this to a robot or body capsule are not cloth [m].
+        margin_per_m2: Extra margin per squared metre of depth [1/m]: a stereo camera's
+            depth error grows as ``z^2 sigma_d / (f b)`` (about 0.013 z^2 for an OAK-D
+            at 160 x 120 px); 0.02 keeps most noisy limb points out of the cloth and
+            loses less cloth near the limbs than three sigma (measured in the twin).
         stride: Use every ``stride``-th pixel row and column.
         max_depth: Ignore depth beyond this [m].
         expected_shape: (height, width) [px] of the camera's frames, or None to accept
             any size (the first accepted frame then fixes it).
         min_points: Fewer cloth points than this: the frame is used for the pins only
             (the cloth is out of view or occluded) and flagged in the reason.
+        push_out: Keep estimated vertices out of the occluders' capsules (see the
+            registration's ``w_limb``).
+        prediction: Fraction of the last velocity (between the last two accepted
+            frames) used to predict the warm start of the next frame (0 = start from
+            the last estimate).
+        max_prediction: Largest predicted step of a vertex [m].
+        hole_px: Pixels without depth within this of a measurement are holes (stereo
+            edges, grazing surfaces), not empty space [px].
     """
 
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
     workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     margin: float = 0.005
+    margin_per_m2: float = 0.02
     stride: int = 1
     max_depth: float = 3.0
     expected_shape: tuple[int, int] | None = None
     min_points: int = 20
+    push_out: bool = True
+    prediction: float = 0.0
+    max_prediction: float = 0.03
+    hole_px: int = 3
 
     def __post_init__(self) -> None:
         if self.stride < 1:
@@ -152,6 +169,7 @@ class ClothEstimator:
         self.last_reason = ""
         self._shape = self.settings.expected_shape
         self._grips: dict[str, _Grip] = {}
+        self._velocity = np.zeros_like(self.vertices)  # [m/s]
 
     # --- grips ---------------------------------------------------------------------------
     def grip(
@@ -242,7 +260,12 @@ class ClothEstimator:
         self._shape = frame.shape
         points, pixels = frame_cloud(frame, s.stride, s.max_depth)
         t1 = time.perf_counter()
-        keep = segment_cloth(points, occluders, _workspace(s.workspace), s.margin)
+        margin: float | np.ndarray = s.margin
+        if s.margin_per_m2 > 0:
+            z = frame.depth_m().reshape(-1)[pixels]
+            margin = s.margin + s.margin_per_m2 * z**2
+        box = _workspace(s.workspace)
+        keep = segment_cloth(points, occluders, box, margin)
         cloud = points[keep]
         t2 = time.perf_counter()
         note = ""
@@ -258,9 +281,14 @@ class ClothEstimator:
         if s.stride > 1:
             depth = depth[:: s.stride, :: s.stride]
             cloth = cloth[:: s.stride, :: s.stride]
-        view = CameraView(_strided_K(frame.K, s.stride), frame.T_world_camera, depth, cloth)
-        fit = self.registration.fit(self.vertices, cloud, view, pins, occluders)
+        empty = empty_pixels(depth, max(1, -(-s.hole_px // s.stride)))
+        view = CameraView(_strided_K(frame.K, s.stride), frame.T_world_camera, depth, cloth, empty)
+        limbs = occluders if s.push_out else ()
+        fit = self.registration.fit(self._predict(frame.stamp), cloud, view, pins, limbs)
         t3 = time.perf_counter()
+        dt = frame.stamp - self.stamp
+        if dt > 0:
+            self._velocity = (fit.vertices - self.vertices) / dt
         self.vertices = fit.vertices
         self.confidence = fit.confidence
         self.stamp = float(frame.stamp)
@@ -274,6 +302,16 @@ class ClothEstimator:
         return Estimate(
             fit.vertices.copy(), fit.confidence.copy(), self.stamp, True, note, len(cloud), timings
         )
+
+    def _predict(self, stamp: float) -> np.ndarray:
+        """The warm start for a frame at ``stamp``: the estimate moved on by its velocity."""
+        s = self.settings
+        if s.prediction <= 0:
+            return self.vertices
+        step = s.prediction * self._velocity * max(stamp - self.stamp, 0.0)
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        step *= np.minimum(1.0, s.max_prediction / np.maximum(norm, 1e-12))
+        return self.vertices + step
 
     # --- output --------------------------------------------------------------------------
     def age(self, now: float) -> float:

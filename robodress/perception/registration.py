@@ -82,6 +82,9 @@ class RegistrationSettings:
         inferred_confidence: Confidence of vertices next to observed ones (it fades
             further away); observed and pinned vertices have 1.
         clearance: Vertices end at least this far outside every capsule [m].
+        w_limb: None: vertices are moved out of the capsules after the fit (hard);
+            a weight: inside vertices are pulled to the surface inside the solve (soft,
+            the data may disagree).
     """
 
     iterations: int = 2
@@ -92,9 +95,9 @@ class RegistrationSettings:
     coarse_tangential: float = 0.05
     w_cloud: float = 1.0
     w_vertex: float = 1.0
-    w_edge: float = 5.0
+    w_edge: float = 10.0
     w_smooth: float = 5.0
-    w_prior: float = 0.02
+    w_prior: float = 0.2
     w_pin: float = 1.0e4
     gate: float = 0.05
     gate_first: float = 0.15
@@ -105,6 +108,7 @@ class RegistrationSettings:
     observed_dist: float = 0.012
     inferred_confidence: float = 0.5
     clearance: float = 0.003
+    w_limb: float | None = 0.2
 
     def __post_init__(self) -> None:
         if self.iterations < 0 or self.coarse_iterations < 0:
@@ -327,6 +331,11 @@ class TemplateRegistration:
                 hit = W > 0
                 d[hit] += W[hit]
                 rhs[hit] += W[hit, None] * self._targets(X[hit], normals[hit], P[hit])
+            if len(capsules) and s.w_limb is not None:
+                out = push_out_of_capsules(X, capsules, s.clearance)
+                inside = np.any(out != X, axis=1)
+                d[inside] += s.w_limb
+                rhs[inside] += s.w_limb * out[inside]
             if len(pin_ids):
                 d[pin_ids] += s.w_pin
                 rhs[pin_ids] += s.w_pin * pin_pos
@@ -335,7 +344,7 @@ class TemplateRegistration:
             X = sla.splu(A, permc_spec="NATURAL").solve(rhs)
             if len(pin_ids):
                 X[pin_ids] = pin_pos
-        if len(capsules):
+        if len(capsules) and s.w_limb is None:
             free = np.ones(self.n, dtype=bool)
             free[pin_ids] = False
             X[free] = push_out_of_capsules(X[free], capsules, s.clearance)
@@ -411,10 +420,10 @@ class TemplateRegistration:
             normals[:, :, None] * normals[:, None, :] + s.coarse_tangential * np.eye(3)
         )
         r = np.where(W[:, None] > 0, P - X, 0.0)
-        M[pin_ids] += s.w_pin * np.eye(3)
-        r[pin_ids] = pin_pos - X[pin_ids]  # pinned vertices carry no cloud weight worth keeping
-        A = (self.B3t @ _block_diag3(M) @ self.B3).toarray() + self._node_reg
+        M[pin_ids] = s.w_pin * np.eye(3)
+        r[pin_ids] = pin_pos - X[pin_ids]
         b = self.B3t @ np.einsum("iab,ib->ia", M, r).reshape(-1)
+        A = (self.B3t @ _block_diag3(M) @ self.B3).toarray() + self._node_reg
         c = sla.splu(sp.csc_matrix(A)).solve(b)  # SuperLU: no BLAS threads to contend
         out = X + (self.B @ c.reshape(-1, 3))
         if len(pin_ids):

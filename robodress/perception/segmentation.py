@@ -64,37 +64,48 @@ def _capsule_sq_distances(
     return _segment_sq_distance(points[:, None, :], p0[None], ba[None], inv[None]), r
 
 
-def _hits(points: np.ndarray, p0: np.ndarray, p1: np.ndarray, reach: np.ndarray) -> np.ndarray:
-    """Which points lie within ``reach`` of some capsule axis, shape (k,) bool.
+def _hits(
+    points: np.ndarray, p0: np.ndarray, p1: np.ndarray, r: np.ndarray, margin: np.ndarray
+) -> np.ndarray:
+    """Which points lie within ``r + margin`` of some capsule axis, shape (k,) bool.
 
     Points are tested in chunks of :data:`CHUNK` consecutive points (neighbouring pixels
     when the cloud comes from an image): a chunk's bounding sphere decides for the whole
     chunk against a capsule when it is wholly inside or wholly clear, and only the
     chunks that straddle a capsule's surface are tested point by point.
+
+    Args:
+        points: Shape (k, 3) [m].
+        p0: Capsule ends, shape (m, 3) [m].
+        p1: Capsule ends, shape (m, 3) [m].
+        r: Radii, shape (m,) [m].
+        margin: Per point, shape (k,) [m].
     """
     k = len(points)
     n_chunks = -(-k // CHUNK)
     pad = n_chunks * CHUNK - k
-    padded = np.concatenate([points, np.repeat(points[-1:], pad, axis=0)]) if pad else points
-    chunks = padded.reshape(n_chunks, CHUNK, 3)
+    if pad:
+        points = np.concatenate([points, np.repeat(points[-1:], pad, axis=0)])
+        margin = np.concatenate([margin, np.repeat(margin[-1:], pad)])
+    chunks = points.reshape(n_chunks, CHUNK, 3)
+    margins = margin.reshape(n_chunks, CHUNK)
     centers = chunks.mean(axis=1)
-    rho = np.sqrt(
-        np.max(
-            np.einsum("ijk,ijk->ij", chunks - centers[:, None], chunks - centers[:, None]), axis=1
-        )
-    )
+    rel = chunks - centers[:, None]
+    rho = np.sqrt(np.max(np.einsum("ijk,ijk->ij", rel, rel), axis=1))
     ba = p1 - p0
     baba = np.einsum("ij,ij->i", ba, ba)
     inv = np.where(baba > 1e-16, 1.0 / np.maximum(baba, 1e-16), 0.0)
     dc = np.sqrt(_segment_sq_distance(centers[:, None, :], p0[None], ba[None], inv[None]))
-    inside = np.any(dc + rho[:, None] <= reach[None, :], axis=1)  # (n_chunks,)
-    straddle = (dc - rho[:, None] < reach[None, :]) & ~inside[:, None]
+    lo = r[None, :] + margins.min(axis=1)[:, None]  # (n_chunks, m)
+    hi = r[None, :] + margins.max(axis=1)[:, None]
+    inside = np.any(dc + rho[:, None] <= lo, axis=1)  # (n_chunks,)
+    straddle = (dc - rho[:, None] < hi) & ~inside[:, None]
     hit = np.repeat(inside, CHUNK)
     ci, cj = np.nonzero(straddle)
     if len(ci):
         pts = chunks[ci]  # (p, CHUNK, 3)
         d2 = _segment_sq_distance(pts, p0[cj][:, None], ba[cj][:, None], inv[cj][:, None])
-        close = d2 < (reach[cj] ** 2)[:, None]  # (p, CHUNK)
+        close = d2 < (r[cj][:, None] + margins[ci]) ** 2  # (p, CHUNK)
         flat = (ci[:, None] * CHUNK + np.arange(CHUNK)[None]).reshape(-1)
         hit[flat[close.reshape(-1)]] = True
     return hit[:k]
@@ -104,7 +115,7 @@ def segment_cloth(
     points: np.ndarray,
     capsules: Sequence[Capsule],
     workspace: tuple[np.ndarray, np.ndarray] | None,
-    margin: float,
+    margin: float | np.ndarray,
 ) -> np.ndarray:
     """Which points are cloth: inside the workspace box and clear of every capsule.
 
@@ -116,7 +127,8 @@ def segment_cloth(
             world frame [m]; a sphere has ``p0 == p1``.
         workspace: (lo (3,), hi (3,)) corners of the axis-aligned box to keep [m], or None.
         margin: Points closer than this to a capsule's surface are dropped too [m] (it
-            covers the depth noise on the limbs and the robot model's error).
+            covers the depth noise on the limbs and the robot model's error): one value,
+            or one per point, shape (k,) (stereo noise grows with the depth squared).
 
     Returns:
         Mask of the cloth points, shape (k,) bool.
@@ -130,7 +142,8 @@ def segment_cloth(
         return keep
     p0, p1, r = capsule_arrays(capsules)
     idx = np.flatnonzero(keep)
-    keep[idx[_hits(points[idx], p0, p1, r + margin)]] = False
+    margins = np.broadcast_to(np.asarray(margin, dtype=float), (len(points),))[idx]
+    keep[idx[_hits(points[idx], p0, p1, r, np.ascontiguousarray(margins))]] = False
     return keep
 
 

@@ -30,12 +30,15 @@ class CameraView:
             (h, w), 0 = no measurement.
         cloth: Which pixels hold cloth points (after segmentation), shape (h, w) bool,
             or None when unknown (every measured pixel may be cloth).
+        empty: Pixels where the camera saw nothing at all (not a hole in a surface),
+            shape (h, w) bool, or None to take every pixel without depth as empty.
     """
 
     K: np.ndarray
     T_world_camera: np.ndarray
     depth: np.ndarray
     cloth: np.ndarray | None = None
+    empty: np.ndarray | None = None
 
     @property
     def width(self) -> int:
@@ -82,8 +85,8 @@ def project(
             no measurement counts as visible), shape (n,) bool.
         on_cloth: Visible and its pixel holds a cloth point (any measurement when
             ``view.cloth`` is None), shape (n,) bool.
-        free: Visible where the camera saw nothing or saw farther: nothing can be
-            there (free space), shape (n,) bool.
+        free: Visible where the camera saw nothing (``view.empty``) or saw farther:
+            nothing can be there (free space), shape (n,) bool.
     """
     n = len(vertices)
     visible, on_cloth, free = (np.zeros(n, dtype=bool) for _ in range(3))
@@ -100,7 +103,8 @@ def project(
     visible[idx] = seen
     cloth = view.cloth[vi, ui] if view.cloth is not None else measured
     on_cloth[idx] = seen & cloth
-    free[idx] = ~measured | (zm > zi + occlusion_tol)
+    nothing = view.empty[vi, ui] if view.empty is not None else ~measured
+    free[idx] = nothing | (measured & (zm > zi + occlusion_tol))
     return visible, on_cloth, free
 
 
@@ -146,3 +150,28 @@ def visible_vertices(
             match |= (zt > 0) & (np.abs(zt - zi) < tol)
     out[idx] = match
     return out
+
+
+def empty_pixels(depth: np.ndarray, hole_px: int) -> np.ndarray:
+    """Pixels without depth farther than ``hole_px`` from any pixel with depth.
+
+    Stereo depth has holes a few pixels wide at edges and on grazing surfaces; a
+    pixel that far from every measurement saw nothing (the view is empty there).
+
+    Args:
+        depth: Depth [m], shape (h, w), 0 = none.
+        hole_px: Widest hole [px] that still counts as a hole.
+
+    Returns:
+        Shape (h, w) bool.
+    """
+    valid = depth > 0
+    grown = valid.copy()
+    for _ in range(hole_px):
+        step = grown.copy()
+        step[1:] |= grown[:-1]
+        step[:-1] |= grown[1:]
+        step[:, 1:] |= grown[:, :-1]
+        step[:, :-1] |= grown[:, 1:]
+        grown = step
+    return ~grown

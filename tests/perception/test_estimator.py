@@ -149,6 +149,6 @@ def test_end_to_end_in_the_twin(sleeve_scene, rig):
         obs = estimator.observation(float(backend.data.time), 2 * backend.control_dt)
     assert obs.source == "camera"
     assert moved > 0.03  # the cloth did move (6 cm on average)
-    # measured 1.1 cm on the seen vertices and 1.1 cm over all (300 vertices)
-    assert np.mean(errors_seen) < 0.016
-    assert np.mean(errors_all) < 0.016
+    # measured 0.9 cm on the seen vertices and 1.0 cm over all (300 vertices)
+    assert np.mean(errors_seen) < 0.014
+    assert np.mean(errors_all) < 0.015

@@ -70,14 +70,29 @@ def test_pins_hold_exactly_and_limbs_push_the_cloth_out(registration, sleeve):
     X = world(sleeve.vertices)
     loop = sleeve.feature("armhole").loop
     pins = X[loop] + np.array([0.0, 0.02, 0.01])
-    axis_top, axis_bottom = X[loop].mean(axis=0), X[sleeve.feature("cuff").loop].mean(axis=0)
-    arm = [(axis_top, axis_bottom, 0.07)]  # fatter than the 6 cm sleeve
+    top, bottom = X[loop].mean(axis=0), X[sleeve.feature("cuff").loop].mean(axis=0)
+    along = (bottom - top) / np.linalg.norm(bottom - top)
+    side = np.cross(along, [0.0, 1.0, 0.0])
+    # an arm in the lower sleeve, off its axis: it pokes 1 cm through one side
+    arm = [(top + 0.15 * along + 0.03 * side, bottom + 0.03 * side, 0.04)]
     assert capsule_clearance(X, arm).min() < -0.005
-    result = registration.fit(X, np.zeros((0, 3)), None, (loop, pins), arm)
-    assert np.array_equal(result.vertices[loop], pins)
     free = np.setdiff1d(np.arange(len(X)), loop)
-    assert capsule_clearance(result.vertices[free], arm).min() >= 0.003 - 1e-9
+    # soft (the default): the limb pulls the cloth toward its surface inside the solve
+    depth = [np.minimum(capsule_clearance(X[free], arm), 0.0).mean()]
+    for _ in range(10):  # ten frames
+        result = registration.fit(X, np.zeros((0, 3)), None, (loop, pins), arm)
+        X = result.vertices
+        depth.append(np.minimum(capsule_clearance(X[free], arm), 0.0).mean())
+    assert np.array_equal(result.vertices[loop], pins)
     assert np.all(result.confidence[loop] == 1.0)
+    assert np.all(np.diff(depth) > 0)  # the penetration shrinks every frame
+    assert depth[-1] > 0.5 * depth[0]
+    # hard: every free vertex ends outside, pins still exact
+    hard = TemplateRegistration(sleeve.vertices, sleeve.faces, RegistrationSettings(w_limb=None))
+    X = world(sleeve.vertices)
+    result = hard.fit(X, np.zeros((0, 3)), None, (loop, pins), arm)
+    assert np.array_equal(result.vertices[loop], pins)
+    assert capsule_clearance(result.vertices[free], arm).min() >= 0.003 - 1e-9
 
 
 def test_without_data_the_estimate_stays_put(registration, sleeve):
