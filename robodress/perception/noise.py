@@ -91,22 +91,26 @@ class OakNoise:
             drop |= rng.random(z.shape, dtype=np.float32) < self.dropout
         fb = np.float32(frame.K[0, 0] * self.baseline_m)
         with np.errstate(divide="ignore", invalid="ignore"):
-            disparity = fb / z
+            noisy = np.divide(fb, z)  # the disparity [px]; inf where there is no depth
             if self.subpixel_sigma_px > 0:
                 noise = rng.standard_normal(z.shape, dtype=np.float32)
-                disparity += np.float32(self.subpixel_sigma_px) * noise
+                noise *= np.float32(self.subpixel_sigma_px)
+                noisy += noise
             if self.disparity_step_px > 0:
                 step = np.float32(self.disparity_step_px)
-                disparity = np.round(disparity / step) * step
-            noisy = fb / disparity
-        keep = valid & ~drop & (disparity > 0) & (noisy >= self.min_depth_m)
+                noisy = np.round(noisy / step) * step
+            np.divide(fb, noisy, out=noisy)  # back to depth [m]; <= 0 for a negative disparity
+        drop |= ~valid
+        drop |= noisy < max(self.min_depth_m, 1e-6)
         if self.max_depth_m is not None:
-            keep &= noisy <= self.max_depth_m
-        out = np.where(keep, noisy, np.float32(0.0))
+            drop |= noisy > self.max_depth_m
+        noisy[drop] = 0.0
         if frame.depth.dtype == np.uint16:
-            depth = np.round(np.clip(out * MM_PER_M, 0, 65535)).astype(np.uint16)
+            noisy *= np.float32(MM_PER_M)
+            np.clip(noisy, 0, 65535, out=noisy)
+            depth = np.rint(noisy, out=noisy).astype(np.uint16)
         else:
-            depth = out.astype(frame.depth.dtype)
+            depth = noisy.astype(frame.depth.dtype, copy=False)
         return dataclasses.replace(frame, depth=depth)
 
     def _edges(self, z: np.ndarray, valid: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -153,14 +157,23 @@ class OakNoise:
         x = ((np.arange(1, w - 1, dtype=np.float32) - np.float32(K[0, 2])) / fx)[None, :]
         y = ((np.arange(1, h - 1, dtype=np.float32) - np.float32(K[1, 2])) / fy)[:, None]
         zc = z[1:-1, 1:-1]
-        a = (z[1:-1, 2:] - z[1:-1, :-2]) * (np.float32(0.5) * fx)
-        b = (z[2:, 1:-1] - z[:-2, 1:-1]) * (np.float32(0.5) * fy)
-        m3 = a * x + b * y + zc
-        m2 = a * a + b * b + m3 * m3
-        r2 = x * x + y * y + np.float32(1.0)
+        a = z[1:-1, 2:] - z[1:-1, :-2]
+        a *= np.float32(0.5) * fx
+        b = z[2:, 1:-1] - z[:-2, 1:-1]
+        b *= np.float32(0.5) * fy
+        m3 = a * x
+        m3 += b * y
+        m3 += zc
+        m2 = np.square(a, out=a)
+        m2 += np.square(b, out=b)
+        m2 += np.square(m3, out=m3)
         cos_lim = np.float32(np.cos(np.radians(self.grazing_deg)))
-        grazing = zc * zc < (cos_lim * cos_lim) * m2 * r2
-        grazing &= valid[1:-1, 2:] & valid[1:-1, :-2] & valid[2:, 1:-1] & valid[:-2, 1:-1]
+        m2 *= (x * x + y * y + np.float32(1.0)) * (cos_lim * cos_lim)  # |m|^2 |r|^2 cos^2
+        grazing = zc * zc < m2
+        grazing &= valid[1:-1, 2:]
+        grazing &= valid[1:-1, :-2]
+        grazing &= valid[2:, 1:-1]
+        grazing &= valid[:-2, 1:-1]
         out[1:-1, 1:-1] = grazing & (zc > 0)
         return out
 
