@@ -529,6 +529,19 @@ def run_hardware(args: argparse.Namespace, say: Callable[[str], None]) -> dict[s
     }
 
 
+PLAN_HELP = """plan YAML (--poses):
+  effector: r_hand                  # the effector whose body carries the marker
+  marker: {dictionary: DICT_4X4_50, id: 7, size_m: 0.07}   # size_m: the black square
+  poses:                            # joint angles [rad]; joints not named keep theirs
+    - {r_shoulder_pitch: 0.6, r_shoulder_roll: 0.3, r_elbow: 1.8, r_wrist_pitch: -0.4}
+
+examples:
+  robodress-camera-extrinsics --sim --out /tmp/camera.yaml
+  robodress-camera-extrinsics --hw hw_config/reference_rig.yaml --poses plan.yaml \\
+      --out hw_config/camera_extrinsics.yaml
+"""
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(x) for x in text.lower().split("x"))
@@ -541,12 +554,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="robodress-camera-extrinsics",
         description="The camera's pose in the rig frame from a marker held at known poses.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=PLAN_HELP,
     )
     parser.add_argument("--sim", action="store_true", help="run in the twin (rendered marker)")
     parser.add_argument("--hw", help="hardware config (the rig and its camera entry)")
     parser.add_argument("--rig", help="rig MJCF (default: the reference rig)")
     parser.add_argument("--port", help="serial port (overrides the hw_config's)")
-    parser.add_argument("--poses", help="plan YAML: effector, marker, poses (see --help)")
+    parser.add_argument("--poses", help="plan YAML: effector, marker, poses (format below)")
     parser.add_argument("--out", type=Path, help="write the result YAML here")
     parser.add_argument("--write-hw", action="store_true",
                         help="also put the camera entry into the hw_config (.bak kept)")
