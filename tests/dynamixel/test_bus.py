@@ -2,13 +2,21 @@
 
 import time
 
+import numpy as np
 import pytest
-from dynamixel_sdk import COMM_PORT_BUSY, COMM_SUCCESS, GroupSyncRead, PacketHandler
+from dynamixel_sdk import (
+    COMM_PORT_BUSY,
+    COMM_SUCCESS,
+    GroupSyncRead,
+    PacketHandler,
+    Protocol2PacketHandler,
+)
 
 from robodress.errors import HardwareError
 from robodress.hal.dynamixel.bus import BusError, DxlPort, DynamixelBus, PortLostError
 from robodress.hal.dynamixel.emulator import Emulator, ServoSpec
 from robodress.hal.dynamixel.registers import Register, control_table
+from robodress.hal.dynamixel.sdk_layer import crc16, crc16_fixed
 
 XM430 = control_table("XM430-W350")
 
@@ -156,3 +164,15 @@ def test_a_vanished_port_raises(chain3, bus):
 def test_opening_a_missing_port_raises():
     with pytest.raises(PortLostError, match="cannot open"):
         DynamixelBus("/dev/does-not-exist").open()
+
+
+def test_our_crcs_match_the_sdks():
+    sdk = Protocol2PacketHandler()
+    rng = np.random.default_rng(0)
+    for length in (1, 2, 7, 64, 65, 281):
+        for _ in range(5):
+            data = rng.integers(0, 256, length).tolist()
+            want = sdk.updateCRC(0, data, length)
+            assert crc16(bytes(data)) == want and crc16_fixed(bytes(data)) == want
+            start = int(rng.integers(0, 65536))
+            assert crc16(bytes(data), start) == sdk.updateCRC(start, data, length)

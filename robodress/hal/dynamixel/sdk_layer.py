@@ -221,12 +221,15 @@ def crc16(data: bytes | bytearray, crc: int = 0) -> int:
     return crc
 
 
-_POSITION_TABLES: dict[int, np.ndarray] = {}
-_POSITIONS = np.arange(1024)
+_POSITION_TABLES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
-def _position_table(length: int) -> np.ndarray:
-    """CRC of byte b at position i of a ``length``-byte message of zeros, shape (length, 256)."""
+def _position_table(length: int) -> tuple[np.ndarray, np.ndarray]:
+    """CRC of byte b at position i of a ``length``-byte message of zeros, flat at i * 256 + b.
+
+    Returns:
+        (table, shape (length * 256,); the offsets i * 256, shape (length,)).
+    """
     table = np.array(_CRC_TABLE, dtype=np.int64)
     out = np.empty((length, 256), dtype=np.uint16)
     crc = table.copy()  # the byte last: its CRC alone
@@ -234,7 +237,7 @@ def _position_table(length: int) -> np.ndarray:
     for i in range(length - 2, -1, -1):  # each zero byte after it shifts the register once
         crc = ((crc << 8) ^ table[crc >> 8]) & 0xFFFF
         out[i] = crc
-    return out
+    return out.reshape(-1), np.arange(length, dtype=np.intp) * 256
 
 
 def crc16_fixed(data: bytes | bytearray) -> int:
@@ -244,12 +247,13 @@ def crc16_fixed(data: bytes | bytearray) -> int:
     per byte: one vectorised look-up instead of a loop. A table per length, built once.
     """
     n = len(data)
-    table = _POSITION_TABLES.get(n)
-    if table is None:
-        if n == 0 or n > len(_POSITIONS):
+    entry = _POSITION_TABLES.get(n)
+    if entry is None:
+        if n == 0 or n > 1024:
             return crc16(data)
-        table = _POSITION_TABLES[n] = _position_table(n)
-    return int(np.bitwise_xor.reduce(table[_POSITIONS[:n], np.frombuffer(data, np.uint8)]))
+        entry = _POSITION_TABLES[n] = _position_table(n)
+    table, offsets = entry
+    return int(np.bitwise_xor.reduce(table.take(offsets + np.frombuffer(data, np.uint8))))
 
 
 class StuffingPacketHandler(Protocol2PacketHandler):
