@@ -160,6 +160,117 @@ class CameraClothFeed:
             log.info("camera feed: %s holds %s (%d vertices)", eff, feature, len(ids))
 
 
+class ThreadedCameraClothFeed(CameraClothFeed):
+    """The feed on hardware: frames are read and fitted on a worker thread.
+
+    A real camera delivers frames on its own clock and a fit takes about a control
+    period, so the tick only hands over the joint state and the grips; the worker
+    fits each frame with the latest of both and publishes the estimate. Actions read
+    the published estimate without waiting; one older than a camera period plus a tick
+    raises :class:`~robodress.perception.estimator.StaleEstimateError`. The estimator
+    is only touched by the worker. Use as a context manager (or :meth:`start` and
+    :meth:`close`); a camera error ends the worker and every later read is stale.
+
+    Args:
+        clock: The clock of the frames' stamps and the ticks' ``now`` (monotonic).
+        See :class:`CameraClothFeed` for the others.
+    """
+
+    def __init__(self, *args, clock: Callable[[], float] | None = None, **kwargs) -> None:  # noqa: ANN002, ANN003
+        import threading  # noqa: PLC0415
+        import time  # noqa: PLC0415
+
+        super().__init__(*args, **kwargs)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._q: np.ndarray | None = None
+        self._gripped: dict[str, str] = {}
+        self._published: ClothObservation | None = None
+        self.error: BaseException | None = None
+        self.clock = clock or time.monotonic
+
+    def start(self) -> ThreadedCameraClothFeed:
+        """Start the worker (it fits frames once the first tick gave a joint state)."""
+        import threading  # noqa: PLC0415
+
+        self._thread = threading.Thread(target=self._work, name="camera-feed", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        """Stop the worker and close the camera."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.camera.close()
+
+    def __enter__(self) -> ThreadedCameraClothFeed:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def tick(self, now: float, q: np.ndarray, gripped: Mapping[str, str]) -> Estimate | None:
+        """Hand the worker the joint state and grips of this tick; never blocks on a fit."""
+        with self._lock:
+            self._now = float(now)
+            self._q = np.array(q, dtype=float)
+            self._gripped = dict(gripped)
+        return None
+
+    def __call__(self) -> ClothObservation:
+        """The latest published estimate, if fresh.
+
+        Raises:
+            StaleEstimateError: No estimate yet, or one older than a period plus a tick.
+        """
+        from robodress.perception.estimator import StaleEstimateError  # noqa: PLC0415
+
+        with self._lock:
+            obs, now = self._published, self.clock()
+        reason = f"camera feed stopped: {self.error}" if self.error is not None else ""
+        if obs is None:
+            raise StaleEstimateError(float("inf"), self.max_age, reason or "no frame yet")
+        age = now - obs.stamp
+        if age > self.max_age or self.error is not None:
+            raise StaleEstimateError(age, self.max_age, reason)
+        return obs
+
+    def _work(self) -> None:
+        try:
+            while not self._stop.is_set():
+                frame = self.camera.read()
+                with self._lock:
+                    q, gripped = self._q, dict(self._gripped)
+                if q is None:
+                    continue
+                self._follow_grips(q, gripped)
+                occluders = [(p0, p1, r) for _, p0, p1, r in self.kin.capsules_world(q)]
+                occluders += self.body_capsules
+                poses = {eff: self._pose(q, eff) for eff in self.estimator.gripping}
+                estimate = self.estimator.update(frame, occluders, poses)
+                self.stats.frames += 1
+                if not estimate.ok:
+                    self.stats.rejected += 1
+                    continue
+                self.stats.frame_ms.append(estimate.timings["total"])
+                obs = ClothObservation(
+                    estimate.vertices,
+                    self.estimator.garment.faces,
+                    estimate.stamp,
+                    "camera",
+                    estimate.confidence,
+                )
+                with self._lock:
+                    self._published, self.last = obs, estimate
+                if self.on_frame is not None:
+                    self.on_frame(frame, estimate)
+        except Exception as exc:  # noqa: BLE001 - any camera or fit error stops the feed
+            log.error("camera feed stopped: %s", exc)
+            self.error = exc
+
+
 def twin_cloth_feed(
     task_camera,  # noqa: ANN001 - robodress.control.tasks.CameraSpec
     backend,  # noqa: ANN001 - robodress.hal.sim.SimBackend (connected)

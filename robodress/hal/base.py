@@ -108,6 +108,9 @@ class Backend(ABC):
         lag = None if lag_bound is None else np.full(rig.nq, float(lag_bound))
         self.filter = CommandFilter(self.limits, rig.control_dt, lag)
         self._connected = False
+        #: effector -> garment feature it holds (kept by :meth:`grip` and :meth:`release`;
+        #: a session seeds it with the grips a task starts with).
+        self.gripped: dict[str, str] = {}
 
     # --- lifecycle -----------------------------------------------------------------------
     @property
@@ -189,12 +192,14 @@ class Backend(ABC):
         self._require_connected()
         self.rig.effector(effector)
         self._grip(effector, feature)
+        self.gripped[effector] = feature
 
     def release(self, effector: str) -> None:
         """Open ``effector``'s gripper; the garment no longer follows it."""
         self._require_connected()
         self.rig.effector(effector)
         self._release(effector)
+        self.gripped.pop(effector, None)
 
     def wait_for_tick(self) -> float:
         """Block until the next control tick (the twin steps its physics); returns the time [s]."""

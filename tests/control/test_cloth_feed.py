@@ -46,3 +46,73 @@ def test_feed_reads_at_the_camera_rate_and_flags_stale_estimates(rig, scene):
         # A release unpins the clamp's vertices.
         feed.tick(state.stamp + 0.002, state.q, {})
         assert feed.estimator.gripping == []
+
+
+class ReplayCamera:
+    """Replays recorded twin frames at a fixed rate, stamped on the monotonic clock."""
+
+    frame_id = "replay"
+
+    def __init__(self, frames, period: float) -> None:
+        self.frames, self.period, self.k = frames, period, 0
+        self.pause = False
+        self.fail: Exception | None = None
+        self.closed = False
+
+    def read(self):
+        import dataclasses
+        import time
+
+        time.sleep(self.period)
+        while self.pause:
+            time.sleep(0.005)
+        if self.fail is not None:
+            raise self.fail
+        frame = self.frames[self.k % len(self.frames)]
+        self.k += 1
+        return dataclasses.replace(frame, stamp=time.monotonic())
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_threaded_feed_publishes_fresh_estimates_and_goes_stale_when_the_camera_stops(rig, scene):
+    import time
+
+    from robodress.control.cloth_feed import ThreadedCameraClothFeed
+    from robodress.errors import HardwareError
+    from robodress.perception.estimator import ClothEstimator
+
+    backend = SimBackend(scene)
+    with backend:
+        cam = backend.depth_camera(mode="cpu")
+        frames = [cam.read()]
+        q = backend.read_state().q
+        start = backend.cloth_observation().vertices
+    replay = ReplayCamera(frames, period=1 / 30)
+    estimator = ClothEstimator(scene.garment, start, stamp=time.monotonic())
+    grips = lambda eff, feat: scene.grip(eff, feat).vertices  # noqa: E731
+    feed = ThreadedCameraClothFeed(
+        replay, estimator, MujocoKinematics(rig), [], grips, period=1 / 30, tick=0.02
+    )
+    with feed:
+        deadline = time.monotonic() + 10.0
+        while feed.stats.frames < 5 and time.monotonic() < deadline:
+            feed.tick(time.monotonic(), q, {"l_clamp": "armhole"})
+            time.sleep(0.02)
+        obs = feed()
+        assert obs.source == "camera" and time.monotonic() - obs.stamp <= feed.max_age
+        assert feed.stats.frames >= 5 and feed.estimator.gripping == ["l_clamp"]
+        err = np.linalg.norm(obs.vertices - start, axis=1)
+        assert np.median(err) < 0.03
+        replay.pause = True  # the camera stops delivering
+        time.sleep(3 * feed.max_age)
+        with pytest.raises(StaleEstimateError):
+            feed()
+        replay.fail = HardwareError("OAK unplugged")
+        replay.pause = False
+        time.sleep(0.2)
+        assert isinstance(feed.error, HardwareError)
+        with pytest.raises(StaleEstimateError, match="unplugged"):
+            feed()
+    assert replay.closed

@@ -3,13 +3,15 @@
 import json
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from robodress.control import hil
 from robodress.control.tasks import load_task
-from robodress.errors import ConfigError, HardwareError, SafetyError
+from robodress.errors import ConfigError, DependencyError, HardwareError, SafetyError
 from robodress.hal.dynamixel.bus import DynamixelBus
 from robodress.hal.dynamixel.config import load_hw_config
 from robodress.hal.dynamixel.emulator import Emulator
@@ -129,8 +131,16 @@ def test_refusals_before_anything_moves(session, tmp_path):
         )
     camera = tmp_path / "camera.yaml"
     camera.write_text(SHORT_TASK + "cloth_source: camera\n")
-    with pytest.raises(ConfigError, match="needs the perception layer"):
+    # The reference config has an OAK entry; none is plugged in here: refused, nothing moved.
+    with pytest.raises((HardwareError, DependencyError), match="OAK|camera"):
         hil.run_session(hw, camera, 1.0, True, None, None, None, runs_root=runs, **BUS)
+    assert all(emu.get(i, "Torque Enable") == 0 for i in (1, 14))
+    raw = yaml.safe_load(Path(hw).read_text())
+    raw.pop("camera")
+    no_camera = tmp_path / "no_camera.yaml"
+    no_camera.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="no camera entry"):
+        hil.run_session(no_camera, camera, 1.0, True, None, None, None, runs_root=runs, **BUS)
     assert (
         hil.run_session(
             hw, task, 1.0, False, None, None, None, runs_root=runs, confirm=lambda _q: False, **BUS

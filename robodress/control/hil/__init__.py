@@ -19,7 +19,13 @@ to the task's start pose, then the task's actions.
 
 Enter or space (at a terminal) and Ctrl-C stop the session at the next tick, in the
 backend's safe stop; a second Ctrl-C interrupts at once (the backend's exit still
-stops the rig). ``cloth_source: camera`` is refused (no perception layer yet).
+stops the rig).
+
+With ``cloth_source: camera`` the hw_config's OAK is opened before anything moves (no
+camera, no motion); after the move to the start pose the actions see the cloth as the
+perception layer estimates it from the camera, fitted on a worker thread
+(:class:`~robodress.control.cloth_feed.ThreadedCameraClothFeed`), starting from the
+twin's settled garment in the task's initial pose. The session runs in real time.
 
 When an action needs a cloth observation (approach, align, a drag with ``offset_from``;
 any action type other than track, idle, grip, release, stretch and drag) and the

@@ -109,15 +109,9 @@ def run_session(
     out = out or sys.stdout
     task_path = tasks.resolve_task_path(task)
     t = tasks.load_task(task_path)
-    if t.cloth_source == "camera":
-        raise ConfigError(
-            task_path,
-            "cloth_source",
-            "camera needs the perception layer, which "
-            "this version does not have yet: a hardware session cannot run it",
-        )
+    camera_cloth = t.cloth_source == "camera"
     needs = cloth_needs(t)
-    if needs and not twin:
+    if needs and not twin and not camera_cloth:
         i, kind = needs[0]
         raise ConfigError(
             task_path,
@@ -127,9 +121,16 @@ def run_session(
         )
     rig = load_rig(t.rig)
     config = load_hw_config(hw_config, rig)
+    if camera_cloth and config.file.camera is None:
+        raise ConfigError(
+            config.path,
+            "camera",
+            f"{task_path.name} has cloth_source: camera, but this hw_config has no camera "
+            "entry (kind, serial, T_world_camera; see docs/hardware.md)",
+        )
     q_start = pose_vector(rig, rig.home, t.poses[t.start_pose])
     scene = None
-    if needs:
+    if needs or camera_cloth:
         from robodress.hal.sim import build_scene  # noqa: PLC0415 - MuJoCo scenes only here
 
         scene = build_scene(scene_params(t, TrialVariation(), q_start), rig=rig)
@@ -175,7 +176,14 @@ def run_session(
     )
     for g in t.grips:
         print(f"  the task starts with the garment's {g.feature} held by {g.effector}", file=out)
-    if scene is not None:
+    camera = None
+    if camera_cloth:
+        from robodress.perception.depthai_source import DepthaiCamera  # noqa: PLC0415
+
+        print(f"  cloth: estimated from the camera at {t.camera.fps:g} fps", file=out)
+        # Opened before anything moves: no camera, no motion.
+        camera = DepthaiCamera.from_entry(config.file.camera, fps=t.camera.fps).open()
+    elif scene is not None:
         print(
             "  cloth: the twin's, in lockstep (the session runs at the twin's pace, slower "
             "than real time)",
@@ -183,6 +191,8 @@ def run_session(
         )
     print("  stop: Enter or space (at this terminal), or Ctrl-C", file=out)
     if not yes and not confirm("switch torque on and start?"):
+        if camera is not None:
+            camera.close()
         print("aborted: nothing moved", file=out)
         return EXIT_OPERATOR
     run_dir = run_dir or runfolder.new_run_dir(f"hil-{t.name}", root)
@@ -227,6 +237,11 @@ def run_session(
                 if scene is None:
                     controller = Controller(ctx, ticklog, realtime=True, on_tick=recorder)
                     result = controller.run(actions, max_seconds)
+                elif camera is not None:
+                    backend.gripped.update({g.effector: g.feature for g in t.grips})
+                    result = _run_with_camera(
+                        ctx, scene, camera, actions, ticklog, recorder, max_seconds, t, summary
+                    )
                 else:
                     result = _run_lockstep(
                         ctx, scene, actions, ticklog, recorder, max_seconds, scale, t, summary
@@ -270,6 +285,64 @@ def run_session(
         file=out,
     )
     return code
+
+
+def _run_with_camera(
+    ctx: ActionContext,
+    scene: Any,
+    camera: Any,
+    actions: list[ActionPrimitive],
+    ticklog: Ticks,
+    recorder: TickRecorder,
+    max_seconds: float | None,
+    task: tasks.Task,
+    summary: dict[str, Any],
+) -> RunResult:
+    """The move to the start, then the task with alignment on the camera's estimate.
+
+    The estimator starts from the twin's settled garment in the task's initial pose
+    (where the user hung it) and the task's grips; frames are fitted on a worker thread
+    (:class:`~robodress.control.cloth_feed.ThreadedCameraClothFeed`).
+    """
+    import time  # noqa: PLC0415
+
+    from robodress.control.cloth_feed import ThreadedCameraClothFeed  # noqa: PLC0415
+    from robodress.hal.sim import SimBackend  # noqa: PLC0415
+    from robodress.perception.estimator import ClothEstimator, EstimatorSettings  # noqa: PLC0415
+
+    backend: HilBackend = ctx.backend  # type: ignore[assignment]
+    first = Controller(ctx, ticklog, realtime=True, on_tick=recorder).run(actions[:1], max_seconds)
+    if not first.completed or first.failure is not None or first.reason:
+        camera.close()
+        return first
+    with SimBackend(scene) as settled:
+        start = settled.cloth_observation().vertices
+    settings = EstimatorSettings(stride=task.camera.stride)
+    estimator = ClothEstimator(scene.garment, start, settings, stamp=time.monotonic())
+    feed = ThreadedCameraClothFeed(
+        camera,
+        estimator,
+        ctx.kin,
+        ctx.world.body_capsules,
+        lambda effector, feature: scene.grip(effector, feature).vertices,
+        period=1.0 / task.camera.fps,
+        tick=backend.control_dt,
+    )
+    ctx.cloth = feed
+    ticklog.offset = recorder.offset = first.ticks
+
+    def hook(tick: int, record: dict[str, Any]) -> None:
+        feed.tick(time.monotonic(), np.asarray(record["q"]), backend.gripped)
+        recorder(tick, record)
+
+    rest = None if max_seconds is None else max(max_seconds - first.sim_seconds, 1e-3)
+    try:
+        with feed:
+            second = Controller(ctx, ticklog, realtime=True, on_tick=hook).run(actions[1:], rest)
+    finally:
+        ctx.cloth = None
+        summary["camera"] = feed.stats.to_json()
+    return merge(first, second)
 
 
 def _run_lockstep(
