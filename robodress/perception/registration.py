@@ -1,29 +1,41 @@
 """Non-rigid registration of the garment template to a cloth point cloud.
 
 Each call of :meth:`TemplateRegistration.fit` starts from the previous estimate and runs
-a few iterations of:
 
-1. correspondences both ways (scipy ``cKDTree``): every cloud point to the nearest
-   estimated vertex the camera can see, and every such vertex to the nearest cloud
-   point, each gated by distance and turned into a point-to-plane target (the offset
-   along the vertex normal counts fully, the tangential part by ``tangential``);
-2. the edge-length local step: each edge's target vector is its current direction
-   at its rest length (cloth bends freely but hardly stretches);
-3. one sparse linear least-squares solve for all vertices: the data targets, the edge
-   targets, a Laplacian smoothness term on the displacement from the previous
-   estimate (unseen parts move with their seen neighbours and keep their shape), a
-   weak prior to the previous estimate, and pins;
-4. vertices pushed out of the limbs' capsules (cloth cannot be inside an arm).
+1. a coarse fit (``coarse_iterations`` rounds): the displacement lives on a few dozen
+   nodes spread over the template by geodesic farthest-point sampling (translations
+   blended over ``2 node_spacing``), fitted point-to-plane to the correspondences
+   below, with the pins. A node moves every vertex in its reach, so a motion that one
+   side's data cannot see (a tube sliding along itself) follows from the other side.
+2. full-resolution rounds (``iterations``), each:
 
-The regularising terms have the same matrix every frame (``G^T G`` of the edges,
-``L^T L`` of the Laplacian); only the data weights on the diagonal change, so the
-system ``K + diag(d)`` is factorised once per iteration (``splu``, about 2 ms at 1000
-vertices). Everything is linear in x, y and z separately, so one factorisation solves
-all three coordinates. Pure math: arrays in, arrays out.
+   a. correspondences both ways (scipy ``cKDTree``): every cloud point to the nearest
+      estimated vertex the camera can see (not behind a nearer measurement), and every
+      such vertex on a cloth pixel, or where the camera saw through it, to the nearest
+      cloud point; gated by distance, Cauchy-weighted, and turned into point-to-plane
+      targets (the offset along the vertex normal counts fully, the tangential part
+      by ``tangential``);
+   b. the edge-length local step: each edge's target is its current direction at its
+      rest length (cloth bends freely but hardly stretches);
+   c. one sparse linear least-squares solve for all vertices: data targets, edge
+      targets, a prior to the coarse result (unobserved vertices follow their
+      neighbours through the edges), limbs pulling inside vertices to their surface
+      (``w_limb``), and the pins (then set exactly). An optional Laplacian smoothness
+      term on the displacement (``w_smooth``) is off by default: it did not help in
+      the twin and its two-ring fill triples the factorisation.
 
-An as-rigid-as-possible term was tried in place of the edge and smoothness terms: it
-pulls each one-ring back toward the rest *curvature* (a round tube), which is wrong
-for a hanging, folded sleeve and biased the hidden side by centimetres.
+The system matrix is ``K + diag(d)``: ``K`` (edges, prior) is fixed, only the data
+weights ``d`` change, so it is refactorised once per round (``splu``, about 2 ms at 1000
+vertices); x, y and z share it. SuperLU is used for the small dense coarse system too:
+it runs no BLAS threads, which contend badly on a loaded two-core machine.
+
+What depth cannot see is the cloth's identity along its own surface: on the twin's
+sleeve the estimated surface lies within about 1 cm of the true one while vertices
+slide several centimetres along it. An
+as-rigid-as-possible term was tried in place of the edge term: it pulls each one-ring
+back toward the rest *curvature* (a round tube), wrong for a hanging, folded sleeve.
+
+Pure math: arrays in, arrays out.
 """
 
 from __future__ import annotations
@@ -92,11 +104,11 @@ class RegistrationSettings:
     node_spacing: float = 0.06
     w_node_smooth: float = 2.0
     w_node_prior: float = 0.05
-    coarse_tangential: float = 0.05
+    coarse_tangential: float = 0.01
     w_cloud: float = 1.0
     w_vertex: float = 1.0
     w_edge: float = 10.0
-    w_smooth: float = 5.0
+    w_smooth: float = 0.0
     w_prior: float = 0.2
     w_pin: float = 1.0e4
     gate: float = 0.05
@@ -268,7 +280,10 @@ class TemplateRegistration:
         L = sp.eye(n) - self._neighbour_mean  # normalised graph Laplacian
         s = self.settings
         self.LtL = (L.T @ L).tocsr()
-        self.K = (s.w_edge * (self.Gt @ G) + s.w_smooth * self.LtL + s.w_prior * sp.eye(n)).tocsc()
+        K = s.w_edge * (self.Gt @ G) + s.w_prior * sp.eye(n)
+        if s.w_smooth > 0:  # two-ring fill: the factorisation costs about 3x more
+            K = K + s.w_smooth * self.LtL
+        self.K = K.tocsc()
         nf = len(self.faces)
         self.face_to_vertex = sp.csr_matrix(
             (np.ones(3 * nf), (self.faces.T.reshape(-1), np.tile(np.arange(nf), 3))), shape=(n, nf)

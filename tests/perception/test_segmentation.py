@@ -85,3 +85,14 @@ def test_push_out_is_perpendicular_to_the_axis():
     assert np.allclose(
         out[0, :2] / np.linalg.norm(out[0, :2]), pts[0, :2] / np.linalg.norm(pts[0, :2])
     )
+
+
+def test_a_margin_per_point_grows_with_the_points_own_value():
+    p = np.array([[0.0, 0.065, 0.0], [0.0, 0.065, 0.0]])  # both 15 mm from the surface
+    keep = segment_cloth(p, CAPSULES, None, np.array([0.01, 0.02]))
+    assert keep.tolist() == [True, False]
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-0.35, 0.35, (4000, 3))
+    margins = rng.uniform(0.0, 0.03, 4000)
+    keep = segment_cloth(pts, CAPSULES, None, margins)
+    assert np.array_equal(keep, _brute_clearance(pts, CAPSULES) >= margins)

@@ -86,3 +86,16 @@ def test_visibility_on_a_rendered_twin_frame(sleeve_scene):
         visible_vertices(away, frame.K, frame.T_world_camera, frame.depth_m(), 0.01)[vis].mean()
         < 0.1
     )
+
+
+def test_holes_next_to_measurements_are_not_empty_space():
+    from robodress.perception.visibility import empty_pixels
+
+    depth = np.zeros((20, 30))
+    depth[5:15, 5:15] = 1.0
+    depth[9, 9] = 0.0  # a one-pixel hole inside the surface
+    depth[5:15, 14:16] = 0.0  # a two-pixel band at its edge
+    empty = empty_pixels(depth, 2)
+    assert not empty[9, 9] and not empty[10, 15]
+    assert empty[0, 0] and empty[10, 25]
+    assert not empty[5:15, 5:14].any()
