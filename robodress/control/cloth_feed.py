@@ -118,15 +118,7 @@ class CameraClothFeed:
         while self._next <= now + 1e-9:
             self._next += self.period
         frame = self.camera.read()
-        occluders = [(p0, p1, r) for _, p0, p1, r in self.kin.capsules_world(q)]
-        occluders += self.body_capsules
-        poses = {eff: self._pose(q, eff) for eff in self.estimator.gripping}
-        estimate = self.estimator.update(frame, occluders, poses)
-        self.stats.frames += 1
-        if estimate.ok:
-            self.stats.frame_ms.append(estimate.timings["total"])
-        else:
-            self.stats.rejected += 1
+        estimate = self._fit(frame, q)
         self.last = estimate
         if self.on_frame is not None:
             self.on_frame(frame, estimate)
@@ -139,6 +131,19 @@ class CameraClothFeed:
             StaleEstimateError: It is older than one camera period plus one tick.
         """
         return self.estimator.observation(self._now, self.max_age)
+
+    def _fit(self, frame: DepthFrame, q: np.ndarray) -> Estimate:
+        """Run the estimator on ``frame`` with the robot at ``q`` and count the result."""
+        occluders = [(p0, p1, r) for _, p0, p1, r in self.kin.capsules_world(q)]
+        occluders += self.body_capsules
+        poses = {eff: self._pose(q, eff) for eff in self.estimator.gripping}
+        estimate = self.estimator.update(frame, occluders, poses)
+        self.stats.frames += 1
+        if estimate.ok:
+            self.stats.frame_ms.append(estimate.timings["total"])
+        else:
+            self.stats.rejected += 1
+        return estimate
 
     def _pose(self, q: np.ndarray, effector: str) -> np.ndarray:
         fk = self.kin.site_pose(q, effector)
@@ -246,15 +251,9 @@ class ThreadedCameraClothFeed(CameraClothFeed):
                 if q is None:
                     continue
                 self._follow_grips(q, gripped)
-                occluders = [(p0, p1, r) for _, p0, p1, r in self.kin.capsules_world(q)]
-                occluders += self.body_capsules
-                poses = {eff: self._pose(q, eff) for eff in self.estimator.gripping}
-                estimate = self.estimator.update(frame, occluders, poses)
-                self.stats.frames += 1
+                estimate = self._fit(frame, q)
                 if not estimate.ok:
-                    self.stats.rejected += 1
                     continue
-                self.stats.frame_ms.append(estimate.timings["total"])
                 obs = ClothObservation(
                     estimate.vertices,
                     self.estimator.garment.faces,
