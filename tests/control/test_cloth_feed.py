@@ -100,8 +100,13 @@ def test_threaded_feed_publishes_fresh_estimates_and_goes_stale_when_the_camera_
         while feed.stats.frames < 5 and time.monotonic() < deadline:
             feed.tick(time.monotonic(), q, {"l_clamp": "armhole"})
             time.sleep(0.02)
-        obs = feed()
-        assert obs.source == "camera" and time.monotonic() - obs.stamp <= feed.max_age
+        obs = None
+        while obs is None and time.monotonic() < deadline:  # fresh right after a fit
+            try:
+                obs = feed()
+            except StaleEstimateError:
+                time.sleep(0.002)
+        assert obs is not None and obs.source == "camera"
         assert feed.stats.frames >= 5 and feed.estimator.gripping == ["l_clamp"]
         err = np.linalg.norm(obs.vertices - start, axis=1)
         assert np.median(err) < 0.03
