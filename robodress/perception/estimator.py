@@ -75,7 +75,8 @@ class EstimatorSettings:
             registration's ``w_limb``).
         prediction: Fraction of the last velocity (between the last two accepted
             frames) used to predict the warm start of the next frame (0 = start from
-            the last estimate).
+            the last estimate; 0.5 made the twin's sleeve estimate worse: the
+            estimate's own velocity is mostly its slide along the cloth).
         max_prediction: Largest predicted step of a vertex [m].
         hole_px: Pixels without depth within this of a measurement are holes (stereo
             edges, grazing surfaces), not empty space [px].

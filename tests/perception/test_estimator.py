@@ -152,3 +152,16 @@ def test_end_to_end_in_the_twin(sleeve_scene, rig):
     # measured 0.9 cm on the seen vertices and 1.0 cm over all (300 vertices)
     assert np.mean(errors_seen) < 0.014
     assert np.mean(errors_all) < 0.015
+
+
+def test_a_strided_frame_gives_fewer_points_and_a_similar_fit(sleeve, camera):
+    K, T = camera
+    target = world(bend(sleeve.vertices, 0.2))
+    frame = render(K, T, target, sleeve.faces, stamp=0.04)
+    full = ClothEstimator(sleeve, world(sleeve.vertices)).update(frame, [], {})
+    half = ClothEstimator(sleeve, world(sleeve.vertices), EstimatorSettings(stride=2))
+    est = half.update(frame, [], {})
+    assert est.ok and 0.15 * full.n_points < est.n_points < 0.4 * full.n_points
+    err_full = np.linalg.norm(full.vertices - target, axis=1).mean()
+    err_half = np.linalg.norm(est.vertices - target, axis=1).mean()
+    assert err_half < 1.5 * err_full + 0.002
