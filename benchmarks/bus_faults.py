@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import threading
 import time
 from collections import deque
@@ -183,6 +184,10 @@ def main() -> None:  # noqa: C901 - one benchmark loop
                 be.send_positions(target(rig, be.limits, time.monotonic() - t_start, rng))
                 cycles += 1
                 since_recovery += 1
+                if cycles % 2000 == 0:
+                    print(f"{cycles} cycles, {len(stops)} stops, "
+                          f"{time.monotonic() - t_start:.0f} s",
+                          file=sys.stderr, flush=True)
                 if since_recovery >= 25:
                     inj.ready.set()
             except ServoFaultError as exc:

@@ -21,8 +21,10 @@ happened even when no state came through.
 
 Timeouts follow the reply times measured on this bus: once enough group reads have
 completed, every packet timeout is capped at twice the 90th percentile of the
-recent reply times plus 0.5 ms (never above the timeout computed from the wire and
-the port's latency), so a lost reply costs about what an answered one takes. A
+recent reply times plus 0.5 ms, or four times their median plus 1 ms when that is
+less (a loaded host whose replies now and then come late), never above the timeout
+computed from the wire and the port's latency; so a lost reply costs a few times
+what an answered one takes instead of the worst case. A
 reply slower than that counts as lost; if it lands during the retry it is taken
 there (it is fresh), so a false loss costs one instruction. Only the probe that
 names a servo unresponsive waits the full timeout, so a slow reply is never
@@ -150,8 +152,9 @@ class StateReader:
         if n < MIN_LATENCY_SAMPLES:
             return None
         if self._cap is None or self._cap_age >= CAP_REFRESH:
-            p90 = sorted(self.latencies_ms)[int(0.9 * (n - 1))]
-            self._cap = max(2.0 * self.bus.port.latency_ms, 2.0 * p90 + 0.5)
+            ordered = sorted(self.latencies_ms)
+            p50, p90 = ordered[(n - 1) // 2], ordered[int(0.9 * (n - 1))]
+            self._cap = max(2.0 * self.bus.port.latency_ms, min(2.0 * p90 + 0.5, 4.0 * p50 + 1.0))
             self._cap_age = 0
         return self._cap
 
