@@ -337,7 +337,10 @@ class ClothEstimator:
         )
 
 
-def _workspace(ws):  # noqa: ANN001, ANN202 - tuple of tuples or None
+def _workspace(
+    ws: tuple[tuple[float, float, float], tuple[float, float, float]] | None,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The workspace box as arrays (lo, hi), or None."""
     if ws is None:
         return None
     return np.asarray(ws[0], dtype=float), np.asarray(ws[1], dtype=float)
