@@ -107,12 +107,28 @@ def target(rig, limits, t: float, rng) -> np.ndarray:  # noqa: ANN001
     return q
 
 
-def connect(be) -> int:  # noqa: ANN001
-    """Connect, retrying while faults make it fail; returns the failed attempts."""
+def connect(be, stops: list[dict]) -> int:  # noqa: ANN001
+    """Connect, retrying while faults make it fail; returns the failed attempts.
+
+    A hardware error that strikes while connecting makes the connect refuse to switch
+    on; it is recorded as a stop (at the refusal) and cleared the user's way, with a
+    reboot of that servo, before the next attempt.
+    """
     for attempt in range(100):
         try:
             be.connect()
             return attempt
+        except ServoFaultError as exc:
+            t = time.monotonic()  # refused (nothing switched on) by now
+            be.close()
+            hw = [f.servo.dxl_id for f in exc.report.faults if f.kind == "hardware_error"]
+            if hw:
+                stops.append({"report_time": t, "tick": t, "stop_time": t, "hw_ids": hw,
+                              "reason": f"at connect: {exc.report.reason}"})
+                try:
+                    be.reboot(hw)
+                except HardwareError:
+                    be.close()
         except HardwareError:
             be.close()
             time.sleep(0.05)
@@ -168,7 +184,7 @@ def main() -> None:  # noqa: C901 - one benchmark loop
     t_start = time.monotonic()
     try:
         boundaries.append(time.monotonic())
-        reconnect_failures += connect(be)
+        reconnect_failures += connect(be, stops)
         emu.sync()
         boundaries.append(time.monotonic())
         emu.set_faults(drop_rate=0.05, corrupt_rate=0.01)
@@ -178,7 +194,7 @@ def main() -> None:  # noqa: C901 - one benchmark loop
                 if not be.connected:
                     emu.sync()  # the stop's writes are in the log before the new session
                     boundaries.append(time.monotonic())
-                    reconnect_failures += connect(be)
+                    reconnect_failures += connect(be, stops)
                     since_recovery = 0
                 be.wait_for_tick()
                 be.send_positions(target(rig, be.limits, time.monotonic() - t_start, rng))

@@ -154,10 +154,13 @@ class DxlPort(PortHandler):
         except _PORT_ERRORS as exc:
             raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
 
-    def receive(self, header: bytes, length: int, deadline_ms: float) -> tuple[bytes, int]:
+    def receive(self, header: bytes, length: int, deadline_ms: float,
+                gap_ms: float | None = None) -> tuple[bytes, int]:
         """Bytes until a packet starting with ``header`` is ``length`` long, or the deadline.
 
-        Blocks in ``select`` between arrivals (the SDK would spin on the port).
+        Blocks in ``select`` between arrivals (the SDK would spin on the port). With
+        ``gap_ms``, a packet that has begun and then gets no byte for that long is
+        taken as cut off (a Fast Sync Read reply stops where a servo is silent).
 
         Returns:
             (everything read, index of ``header`` in it or -1).
@@ -170,8 +173,10 @@ class DxlPort(PortHandler):
                 if start >= 0 and len(buf) - start >= length:
                     return buf, start
                 remaining = (deadline_ms - self.getCurrentTime()) * 1e-3
+                if start >= 0 and gap_ms is not None:
+                    remaining = min(remaining, gap_ms * 1e-3)
                 if remaining <= 0 or not select.select([fd], [], [], remaining)[0]:
-                    return buf, buf.find(header)
+                    return buf, start
                 try:
                     chunk = os.read(fd, 4096)
                 except BlockingIOError:
@@ -394,7 +399,10 @@ class GroupStateRead(GroupSyncRead):
         sent = port.getCurrentTime()
         if while_waiting is not None:
             while_waiting()
-        buf, start = port.receive(self._head, self.reply_length, sent + self.capped_timeout_ms)
+        # The servos answer back to back: a pause longer than the adapter's latency twice
+        # over (plus 1 ms) after the reply began means the chain stopped there.
+        buf, start = port.receive(self._head, self.reply_length, sent + self.capped_timeout_ms,
+                                  2.0 * port.latency_ms + 1.0)
         port.is_using = False
         if start >= 0:
             self.reply = buf[start : start + self.reply_length]
