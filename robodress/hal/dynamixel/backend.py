@@ -156,6 +156,7 @@ class DynamixelBackend(Backend):
         tm = self.tick_map  # per-servo constants of the conversions, computed once
         self._tick_zero = tm.zero_ticks + tm.offset_ticks
         self._rad_per_tick = tm.rad_per_tick
+        self._direction = tm.direction
         self._q_per_tick = tm.direction * tm.rad_per_tick
         self._qd_per_unit = tm.direction * tm.velocity_unit
         self._last_read_attempt = -np.inf
@@ -374,7 +375,7 @@ class DynamixelBackend(Backend):
 
     def _write_goal(self, q: np.ndarray) -> None:
         """One Sync Write of Goal Position for joint angles ``q`` [rad] (``TickMap.to_ticks``)."""
-        centred = np.rint(q * self.tick_map.direction / self._rad_per_tick)
+        centred = np.rint(q * self._direction / self._rad_per_tick)
         self.bus.write_values(self._goals, centred.astype(np.int64) + self._tick_zero)
 
     def _write_positions(self, q: np.ndarray) -> None:

@@ -299,8 +299,13 @@ class DynamixelBus:
 
         ``while_waiting`` runs once the instruction is out, before the reply is read.
         """
-        with self._transaction():
+        if not self.is_open:
+            raise HardwareError(f"the bus on {self.port.port_name} is not open")
+        self.port.is_using = False  # as in _transaction, without the context manager's cost
+        try:
             return reader.read(while_waiting)
+        finally:
+            self.port.is_using = False
 
     # --- scanning and setup (calibration tools) ------------------------------------------
     def broadcast_ping(self, max_id: int = 252) -> dict[int, PingInfo]:

@@ -140,10 +140,14 @@ class DxlPort(PortHandler):
         except _PORT_ERRORS as exc:
             raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
 
-    def send(self, packet: bytes) -> None:
-        """Flush what is waiting, then write a ready packet (no copy, no pyserial loop)."""
+    def send(self, packet: bytes, flush: bool = True) -> None:
+        """Write a ready packet (no copy, no pyserial loop), first flushing what is waiting.
+
+        ``flush=False`` for a packet that gets no reply (the next read flushes anyway).
+        """
         try:
-            self.ser.reset_input_buffer()
+            if flush:
+                self.ser.reset_input_buffer()
             fd = self.ser.fileno()
             sent = os.write(fd, packet)
             while sent < len(packet):  # a full output buffer: wait until it drains
@@ -509,7 +513,7 @@ class GoalSyncWrite(GroupSyncWrite):
         pkt[12:-2] = body
         crc = self._crc_head ^ crc16_fixed(body)  # linear: CRC(head + body) splits in two
         pkt[-2], pkt[-1] = crc & 0xFF, crc >> 8
-        self.port.send(pkt)
+        self.port.send(pkt, flush=False)  # no reply to wait for
         return COMM_SUCCESS
 
     def _write_through_sdk(self, raw: np.ndarray) -> int:

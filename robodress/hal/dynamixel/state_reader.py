@@ -128,6 +128,7 @@ class StateReader:
         self.trace: deque[dict] = deque(maxlen=200) if trace is None else trace
         self._steps: list | None = None
         self._all = tuple(self.ids)
+        self._full: tuple[GroupStateRead, np.ndarray] | None = None
         self._all_valid = np.ones(n, dtype=bool)
         self._all_valid.flags.writeable = False
         self._cap: float | None = None
@@ -167,7 +168,8 @@ class StateReader:
         started = self.clock()
         port = self.bus.port
         port.cap_ms = cap = self.timeout_cap_ms()
-        reader, where = self._reader(self._all)
+        reader, where = self._full or self._reader(self._all)
+        self._full = reader, where
         t0 = self.clock()
         try:
             self.bus.group_read(reader, while_waiting)
