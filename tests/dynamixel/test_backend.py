@@ -204,6 +204,23 @@ def test_a_silent_servo_is_reported_and_then_stops_the_rig(make, rig):
         assert "servo 5 (l_wrist_pitch, XM430-W350): does not answer" in str(info.value)
 
 
+def test_a_hardware_error_behind_a_silent_servo_is_still_seen(make, rig):
+    be, emu = make(slack_ms=3.0)
+    with be:
+        q = be.read_state().q
+        for _ in range(12):  # enough replies for the measured timeouts
+            be.send_positions(q)
+            be.wait_for_tick()
+        emu.silence(5)
+        emu.hardware_error(14, "overload")
+        with pytest.raises(ServoFaultError) as info:
+            be.wait_for_tick()
+        assert "servo 14 (r_elbow, XM430-W350): overload error" in str(info.value)
+        steps = [(what, ids, out) for _, _, what, ids, out in be.bus_trace[-1]["steps"]]
+        assert ("ping", (5,), "lost") in steps
+        assert ("group read", (6, 7, 11, 12, 13, 14, 15, 16), "8 answered") in steps
+
+
 def test_a_failed_read_blocks_the_next_write(make, rig):
     be, emu = make()
     with be:

@@ -9,7 +9,9 @@ A silent servo cuts a Fast Sync Read reply where it sits in the chain, so when a
 reply stops part-way, when two attempts in a row stop at the same servo, or when
 no attempt is left, the first missing servo is pinged once, to tell a lost reply
 from a servo that stopped answering. A reply lost whole is not probed at once: it
-is far more often just that, and the retry is the better use of the time.
+is far more often just that, and the retry is the better use of the time. A servo
+found silent is left out of the retries, so the servos behind it in the chain are
+still read (their state, their hardware errors).
 
 When the group reads are spent and servos are still missing, the time left before
 the deadline goes to cheaper transactions that still reveal a hardware error: one
@@ -203,20 +205,26 @@ class StateReader:
         pending = self.ids
         last_break = None
         try:
+            asked = self.ids
             for attempt in range(self.retries + 1):
                 if attempt:
-                    reader, where = self._reader(tuple(pending))
+                    # A servo found silent this cycle is left out: the ones behind it in
+                    # the chain can still answer (their state and hardware errors).
+                    asked = [i for i in pending if i not in unresponsive]
+                    if not asked:
+                        break
+                    reader, where = self._reader(tuple(asked))
                     t0 = self.clock()
                     self.bus.group_read(reader)
-                if len(pending) == n and not reader.missing:
+                if len(asked) == n and not reader.missing:
                     self._note_latency((self.clock() - t0) * 1e3)
                 elif self._steps is None:  # a failure: trace this cycle's transactions
                     self._steps = []
                     self.trace.append({"started": started, "deadline": deadline,
                                        "cap_ms": cap, "steps": self._steps})
                 if self._steps is not None:
-                    self._steps.append((t0, self.clock(), "group read", tuple(pending),
-                                        f"{len(pending) - len(reader.missing)} answered"))
+                    self._steps.append((t0, self.clock(), "group read", tuple(asked),
+                                        f"{len(asked) - len(reader.missing)} answered"))
                 rows, got = self._decode(reader, where)
                 if len(got):
                     fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
@@ -225,16 +233,18 @@ class StateReader:
                 if valid.all():
                     break
                 pending = [self.ids[k] for k in np.flatnonzero(~valid)]
-                timeout = self._reader(tuple(pending))[0].timeout_ms
+                readable = [i for i in pending if i not in unresponsive]
+                if not readable:
+                    break
+                timeout = self._reader(tuple(readable))[0].timeout_ms
                 last = (attempt == self.retries or self.clock() + 1e-3 * (
                     timeout if cap is None else min(timeout, cap)) > deadline)
                 # A silent servo cuts the chain where it is: probe a cut chain, a break
                 # point that repeats, or the last one (a reply lost whole is mostly just
                 # that: the retry is the better use of the time).
-                first = pending[0]
+                first = readable[0]
                 cut = 0 < len(reader.ids) - len(reader.missing)
-                if (probe and (cut or first == last_break or last) and first not in answered
-                        and first not in unresponsive):
+                if probe and (cut or first == last_break or last) and first not in answered:
                     self._ping(first, answered, alerts, unresponsive, mark_silent=True)
                 last_break = first
                 if last:
