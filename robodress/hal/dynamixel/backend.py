@@ -348,9 +348,8 @@ class DynamixelBackend(Backend):
             raise SafetyError(f"target is not finite: {q_target.tolist()}")
         if self.safety.stopped is not None:
             raise ServoFaultError(self.safety.stopped)
-        g = self.config.file.gripper
-        if g is not None and self._gripper_target is not None:
-            k = self.rig.joint_index(g.joint)
+        if self._gripper_target is not None and self.config.file.gripper is not None:
+            k = self.rig.joint_index(self.config.file.gripper.joint)
             q_target[k] = self._gripper_step(k)
         if not self.safety.may_write(self._clock()):
             reason = self.safety.blocked_reason(self._clock())
