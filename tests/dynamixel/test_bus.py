@@ -14,9 +14,9 @@ from dynamixel_sdk import (
 
 from robodress.errors import HardwareError
 from robodress.hal.dynamixel.bus import BusError, DxlPort, DynamixelBus, PortLostError
+from robodress.hal.dynamixel.crc import crc16, crc16_fixed
 from robodress.hal.dynamixel.emulator import Emulator, ServoSpec
 from robodress.hal.dynamixel.registers import Register, control_table
-from robodress.hal.dynamixel.sdk_layer import crc16, crc16_fixed
 
 XM430 = control_table("XM430-W350")
 

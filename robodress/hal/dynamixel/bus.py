@@ -26,6 +26,7 @@ from dynamixel_sdk import (
 )
 
 from robodress.errors import HardwareError
+from robodress.hal.dynamixel.goal_write import GoalSyncWrite
 from robodress.hal.dynamixel.registers import (
     ALERT_BIT,
     BAUD_RATES,
@@ -37,7 +38,6 @@ from robodress.hal.dynamixel.registers import (
 from robodress.hal.dynamixel.sdk_layer import (
     SUPPORTED_BAUDS,
     DxlPort,
-    GoalSyncWrite,
     GroupStateRead,
     PortLostError,
     StuffingPacketHandler,

@@ -11,27 +11,24 @@
   missing instead of returning 0 for them. The instruction packet the SDK builds
   on the first read is kept and sent as is afterwards; a Fast Sync Read reply is
   taken in one piece and checked with one CRC (segment by segment only when broken).
-- :class:`GoalSyncWrite` (``GroupSyncWrite``): a Sync Write of one value per servo
-  from an array, patched into the packet the SDK built on the first write.
+- :class:`~robodress.hal.dynamixel.goal_write.GoalSyncWrite` (``GroupSyncWrite``, in
+  its own module): a Sync Write of one value per servo from an array.
 """
 
 from __future__ import annotations
 
 import os
 import select
-import struct
 import termios
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import serial
 from dynamixel_sdk import (
     COMM_RX_TIMEOUT,
     COMM_SUCCESS,
     GroupSyncRead,
-    GroupSyncWrite,
     PortHandler,
     Protocol2PacketHandler,
 )
@@ -48,6 +45,7 @@ from dynamixel_sdk.protocol2_packet_handler import (
 from dynamixel_sdk.robotis_def import COMM_PORT_BUSY, COMM_TX_ERROR, COMM_TX_FAIL
 
 from robodress.errors import HardwareError
+from robodress.hal.dynamixel.crc import crc16, crc16_fixed
 
 #: Line speeds the SDK accepts, plus the servos' 4.5 Mbps.
 SUPPORTED_BAUDS = sorted(
@@ -190,79 +188,6 @@ class DxlPort(PortHandler):
                 buf += chunk
         except _PORT_ERRORS as exc:
             raise PortLostError(f"port {self.port_name} is gone: {exc}") from None
-
-
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for i in range(256):
-        crc = i << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return tuple(table)
-
-
-_CRC_TABLE = _crc_table()
-_CRC_WORDS: list[int] = []
-
-
-def _crc_words() -> list[int]:
-    """CRC of every two-byte word from a zero register (built on first use, ~30 ms)."""
-    if not _CRC_WORDS:
-        t = _CRC_TABLE
-        for w in range(65536):
-            c = t[w >> 8]
-            _CRC_WORDS.append(((c << 8) ^ t[((c >> 8) ^ w) & 0xFF]) & 0xFFFF)
-    return _CRC_WORDS
-
-
-def crc16(data: bytes | bytearray, crc: int = 0) -> int:
-    """Protocol 2.0 CRC-16 (polynomial 0x8005) of ``data``, continuing from ``crc``.
-
-    Two bytes per step: a 16-bit register takes a whole word in one table look-up.
-    """
-    words = _CRC_WORDS or _crc_words()
-    n = len(data)
-    for w in struct.unpack_from(f">{n >> 1}H", data):
-        crc = words[crc ^ w]
-    if n & 1:
-        crc = ((crc << 8) ^ _CRC_TABLE[((crc >> 8) ^ data[n - 1]) & 0xFF]) & 0xFFFF
-    return crc
-
-
-_POSITION_TABLES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _position_table(length: int) -> tuple[np.ndarray, np.ndarray]:
-    """CRC of byte b at position i of a ``length``-byte message of zeros, flat at i * 256 + b.
-
-    Returns:
-        (table, shape (length * 256,); the offsets i * 256, shape (length,)).
-    """
-    table = np.array(_CRC_TABLE, dtype=np.int64)
-    out = np.empty((length, 256), dtype=np.uint16)
-    crc = table.copy()  # the byte last: its CRC alone
-    out[length - 1] = crc
-    for i in range(length - 2, -1, -1):  # each zero byte after it shifts the register once
-        crc = ((crc << 8) ^ table[crc >> 8]) & 0xFFFF
-        out[i] = crc
-    return out.reshape(-1), np.arange(length, dtype=np.intp) * 256
-
-
-def crc16_fixed(data: bytes | bytearray) -> int:
-    """:func:`crc16` from a zero register, for messages of a length seen again and again.
-
-    The CRC is linear (zero start, no final XOR), so it is the XOR of one table entry
-    per byte: one vectorised look-up instead of a loop. A table per length, built once.
-    """
-    n = len(data)
-    entry = _POSITION_TABLES.get(n)
-    if entry is None:
-        if n == 0 or n > 1024:
-            return crc16(data)
-        entry = _POSITION_TABLES[n] = _position_table(n)
-    table, offsets = entry
-    return int(np.bitwise_xor.reduce(table.take(offsets + np.frombuffer(data, np.uint8))))
 
 
 class StuffingPacketHandler(Protocol2PacketHandler):
@@ -480,54 +405,3 @@ class GroupStateRead(GroupSyncRead):
         self._missing = pending
         self.last_result = not pending
         return COMM_SUCCESS if not pending else COMM_RX_TIMEOUT
-
-
-class GoalSyncWrite(GroupSyncWrite):
-    """A Sync Write of one ``size``-byte value per servo of ``ids``, from an array.
-
-    The first write goes through the SDK (which builds the packet); later writes
-    patch the values and the CRC into that packet and send it. A packet that would
-    need byte stuffing goes through the SDK again.
-    """
-
-    def __init__(self, port: DxlPort, ph: StuffingPacketHandler, address: int, size: int,
-                 ids: list[int]) -> None:
-        super().__init__(port, ph, address, size)
-        self.ids = list(ids)
-        # One packed record per servo, as on the wire: id, then the value (little-endian).
-        self._params = np.zeros(len(ids), dtype=np.dtype([("id", "u1"), ("value", f"<u{size}")]))
-        self._params["id"] = ids
-        self._mask = (1 << (8 * size)) - 1
-        self._template: bytearray | None = None
-        self._tail = b""
-        self._crc_head = 0  # CRC of the header followed by zeros in place of the parameters
-
-    def write(self, values: np.ndarray) -> int:
-        """Send ``values`` (shape (n,), in ``ids`` order); returns the SDK result."""
-        raw = np.asarray(values, dtype=np.int64) & self._mask  # two's complement
-        self._params["value"] = raw
-        body = self._params.tobytes()
-        pkt = self._template
-        if pkt is None or (self._tail + body).find(b"\xff\xff\xfd") >= 0:
-            return self._write_through_sdk(raw)
-        pkt[12:-2] = body
-        crc = self._crc_head ^ crc16_fixed(body)  # linear: CRC(head + body) splits in two
-        pkt[-2], pkt[-1] = crc & 0xFF, crc >> 8
-        self.port.send(pkt, flush=False)  # no reply to wait for
-        return COMM_SUCCESS
-
-    def _write_through_sdk(self, raw: np.ndarray) -> int:
-        size = self.data_length
-        for dxl_id, v in zip(self.ids, raw.tolist()):
-            data = [(v >> (8 * b)) & 0xFF for b in range(size)]
-            if dxl_id in self.data_dict:
-                self.changeParam(dxl_id, data)
-            else:
-                self.addParam(dxl_id, data)
-        result = self.txPacket()
-        sent = self.ph.last_packet
-        if result == COMM_SUCCESS and len(sent) == 14 + len(self.ids) * (1 + size):
-            self._template = bytearray(sent)  # unstuffed: reusable
-            self._tail = sent[10:12]  # the bytes before the values, for the stuffing check
-            self._crc_head = crc16(bytes(len(sent) - 14), crc16(sent[:12]))
-        return result
