@@ -29,7 +29,7 @@ gripper: {joint: l_clamp, effector: l_clamp, open: 0.5, closed: 0.02}
 safety:
   watchdog_ms: 100          # the servos stop if the host falls silent this long
   max_failed_cycles: 3      # consecutive failed cycles before a safe stop
-  read_retries: 2           # state reads retried within a tick while time allows
+  read_retries: 2           # group reads retried within a tick; the rest of the tick goes to cheaper hardware-error checks
   temperature_warn_c: 65
   temperature_stop_c: 72
   voltage_min_v: 10.0
