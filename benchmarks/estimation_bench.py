@@ -89,7 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="sleeve")
     parser.add_argument("--error-trials", type=int, default=4, help="camera runs for the errors")
-    parser.add_argument("--trials", type=int, default=20, help="trials per success rate")
+    parser.add_argument(
+        "--trials", type=int, default=20, help="trials per success rate (0: errors only)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--quick", action="store_true", help="one approach+align run, no rates")
@@ -127,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{'dressed' if r['success'] else r['failure']}",
             flush=True,
         )
-    if not args.quick:
+    if not args.quick and args.trials > 0:
         sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
         from dressing_eval import _trial  # noqa: PLC0415
 
