@@ -181,11 +181,24 @@ class ThreadedCameraClothFeed(CameraClothFeed):
         See :class:`CameraClothFeed` for the others.
     """
 
-    def __init__(self, *args, clock: Callable[[], float] | None = None, **kwargs) -> None:  # noqa: ANN002, ANN003
+    def __init__(
+        self,
+        camera: CameraSource,
+        estimator: ClothEstimator,
+        kin: MujocoKinematics,
+        body_capsules: list[tuple[np.ndarray, np.ndarray, float]],
+        grip_vertices: GripVertices,
+        period: float,
+        tick: float,
+        on_frame: FrameHook | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
         import threading  # noqa: PLC0415
         import time  # noqa: PLC0415
 
-        super().__init__(*args, **kwargs)
+        super().__init__(
+            camera, estimator, kin, body_capsules, grip_vertices, period, tick, on_frame
+        )
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
