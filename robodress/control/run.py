@@ -163,6 +163,14 @@ def _print_verdict(task: tasks.Task, m: dict[str, Any], run_dir: Path, video: Pa
         f"  cloth: peak contact force {m['peak_contact_force_n']:.2f} N "
         f"({m['seconds_above_2n']:.2f} s above 2 N), peak stretch {m['peak_stretch_ratio']:.2f}",
         f"  time: {m['sim_seconds']:.1f} s simulated in {m['wall_seconds']:.1f} s",
+        *(
+            [
+                f"  camera: {cam['frames']} frames ({cam['rejected']} rejected), "
+                f"{cam['frame_ms_median']:.1f} ms per frame to the estimated mesh (median)"
+            ]
+            if (cam := m.get("camera")) and cam.get("frame_ms_median") is not None
+            else []
+        ),
         "  actions: " + ", ".join(f"{a['label']} {a['status']}" for a in m["actions"]),
         f"  run folder: {run_dir} (ticks.jsonl, summary.json, plot.png"
         + (", video.mp4)" if video else ")"),
