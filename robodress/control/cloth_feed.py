@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any, Self
 
 import numpy as np
 
@@ -99,6 +100,47 @@ class CameraClothFeed:
         self._now = estimator.stamp
         self._next = estimator.stamp
         self._held: dict[str, str] = {}
+
+    @classmethod
+    def for_scene(
+        cls,
+        camera: CameraSource,
+        scene: Any,
+        start_vertices: np.ndarray,
+        stamp: float,
+        spec: Any,
+        kin: MujocoKinematics,
+        body_capsules: list[tuple[np.ndarray, np.ndarray, float]],
+        tick: float,
+        **kwargs: Any,
+    ) -> Self:
+        """A feed whose estimator starts from a twin scene's garment (its initial pose).
+
+        Args:
+            camera: The depth camera.
+            scene: The task's :class:`~robodress.hal.sim.SimScene` (garment and grips).
+            start_vertices: The settled garment's vertices [m], shape (n, 3).
+            stamp: Time those vertices describe, on the camera's clock [s].
+            spec: The task's :class:`~robodress.control.tasks.CameraSpec` (fps, stride).
+            kin: Numeric FK of the rig.
+            body_capsules: Static body parts (p0, p1, radius) [m].
+            tick: Control period [s].
+            **kwargs: Passed to the constructor (``on_frame``, ``clock``).
+        """
+        from robodress.perception.estimator import EstimatorSettings  # noqa: PLC0415
+
+        settings = EstimatorSettings(stride=spec.stride)
+        estimator = ClothEstimator(scene.garment, start_vertices, settings, stamp=stamp)
+        return cls(
+            camera,
+            estimator,
+            kin,
+            body_capsules,
+            lambda effector, feature: scene.grip(effector, feature).vertices,
+            1.0 / spec.fps,
+            tick,
+            **kwargs,
+        )
 
     def tick(self, now: float, q: np.ndarray, gripped: Mapping[str, str]) -> Estimate | None:
         """Advance to ``now``: follow grips and releases, read and fit a frame when due.
@@ -181,24 +223,11 @@ class ThreadedCameraClothFeed(CameraClothFeed):
         See :class:`CameraClothFeed` for the others.
     """
 
-    def __init__(
-        self,
-        camera: CameraSource,
-        estimator: ClothEstimator,
-        kin: MujocoKinematics,
-        body_capsules: list[tuple[np.ndarray, np.ndarray, float]],
-        grip_vertices: GripVertices,
-        period: float,
-        tick: float,
-        on_frame: FrameHook | None = None,
-        clock: Callable[[], float] | None = None,
-    ) -> None:
+    def __init__(self, *args: Any, clock: Callable[[], float] | None = None, **kwargs: Any) -> None:
         import threading  # noqa: PLC0415
         import time  # noqa: PLC0415
 
-        super().__init__(
-            camera, estimator, kin, body_capsules, grip_vertices, period, tick, on_frame
-        )
+        super().__init__(*args, **kwargs)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -298,23 +327,21 @@ def twin_cloth_feed(
     ``on_frame(frame, estimate, backend)`` gets the twin too, so a benchmark can compare
     the estimate with the ground truth at the frame's time.
     """
-    from robodress.perception.estimator import EstimatorSettings  # noqa: PLC0415
     from robodress.perception.noise import NoisyCamera, OakNoise  # noqa: PLC0415
 
     camera: CameraSource = backend.depth_camera(mode=task_camera.render)
     if task_camera.noise:
         camera = NoisyCamera(camera, OakNoise(), rng)
-    scene = backend.scene
     start = backend.cloth_observation()
-    settings = EstimatorSettings(stride=task_camera.stride)
-    estimator = ClothEstimator(scene.garment, start.vertices, settings, stamp=start.stamp)
-    return CameraClothFeed(
+    hook = None if on_frame is None else lambda f, e: on_frame(f, e, backend)
+    return CameraClothFeed.for_scene(
         camera,
-        estimator,
+        backend.scene,
+        start.vertices,
+        start.stamp,
+        task_camera,
         kin,
         body_capsules,
-        lambda effector, feature: scene.grip(effector, feature).vertices,
-        period=1.0 / task_camera.fps,
-        tick=backend.control_dt,
-        on_frame=None if on_frame is None else lambda f, e: on_frame(f, e, backend),
+        backend.control_dt,
+        on_frame=hook,
     )

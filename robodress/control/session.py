@@ -395,8 +395,9 @@ def run_trial(
 
     With ``cloth_source: camera`` the actions see the garment only through the twin's
     depth camera and the perception layer's estimate (see
-    :mod:`robodress.control.cloth_feed`); ``on_frame(frame, estimate)`` is then called
-    with every camera frame. The metrics always use the simulator's ground truth.
+    :mod:`robodress.control.cloth_feed`); ``on_frame(frame, estimate, backend)`` is then
+    called with every camera frame (the twin too, for comparisons with the truth). The
+    metrics always use the simulator's ground truth.
     """
     from robodress.hal.sim import SimBackend, build_scene  # noqa: PLC0415
 

@@ -308,7 +308,6 @@ def _run_with_camera(
 
     from robodress.control.cloth_feed import ThreadedCameraClothFeed  # noqa: PLC0415
     from robodress.hal.sim import SimBackend  # noqa: PLC0415
-    from robodress.perception.estimator import ClothEstimator, EstimatorSettings  # noqa: PLC0415
 
     backend: HilBackend = ctx.backend  # type: ignore[assignment]
     first = Controller(ctx, ticklog, realtime=True, on_tick=recorder).run(actions[:1], max_seconds)
@@ -317,16 +316,15 @@ def _run_with_camera(
         return first
     with SimBackend(scene) as settled:
         start = settled.cloth_observation().vertices
-    settings = EstimatorSettings(stride=task.camera.stride)
-    estimator = ClothEstimator(scene.garment, start, settings, stamp=time.monotonic())
-    feed = ThreadedCameraClothFeed(
+    feed = ThreadedCameraClothFeed.for_scene(
         camera,
-        estimator,
+        scene,
+        start,
+        time.monotonic(),
+        task.camera,
         ctx.kin,
         ctx.world.body_capsules,
-        lambda effector, feature: scene.grip(effector, feature).vertices,
-        period=1.0 / task.camera.fps,
-        tick=backend.control_dt,
+        backend.control_dt,
     )
     ctx.cloth = feed
     ticklog.offset = recorder.offset = first.ticks

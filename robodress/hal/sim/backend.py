@@ -84,7 +84,6 @@ class SimBackend(Backend):
         self._v_step = self.limits.v_max * self.model.opt.timestep
         self._ramp = np.arange(1, self.substeps + 1, dtype=float)
         self._eq_data0 = self.model.eq_data.copy()
-        self.gripped: dict[str, str] = {}
         self.step_wall = 0.0
         self._monitor = HealthMonitor(self.model, self.data, scene.vertex_qadr)
         self._wall0 = self._sim0 = 0.0
@@ -150,14 +149,13 @@ class SimBackend(Backend):
         held = self.scene.vertices(self.data)[grip.vertices]
         self.model.eq_data[ids, 3:6] = (held - p) @ R
         self.data.eq_active[ids] = 1
-        self.gripped[effector] = feature
         log.info("sim: %s grips %s (%d vertices)", effector, feature, len(ids))
 
     def _release(self, effector: str) -> None:
         for (eff, _), ids in self.scene.grip_eq_ids.items():
             if eff == effector:
                 self.data.eq_active[ids] = 0
-        if self.gripped.pop(effector, None) is not None:
+        if effector in self.gripped:  # the base class forgets the grip after this hook
             log.info("sim: %s releases", effector)
 
     def _safe_stop(self, q_hold: np.ndarray) -> None:
