@@ -188,7 +188,7 @@ def move_to(
     """
     from robodress.planning.planner import plan_trajectory
 
-    q_start = backend.filter.hold()
+    q_start = backend.filter.q_cmd.copy()
     joints = np.asarray(joints, dtype=int)
     goal = q_start.copy()  # the other joints hold their last command
     goal[joints] = np.asarray(q_goal, float)[joints]
@@ -205,7 +205,9 @@ def move_to(
         backend.wait_for_tick()
     for _ in range(int(np.ceil(timeout_s / backend.control_dt))):
         q = backend.read_state().q
-        if np.max(np.abs(q - goal)) < tol:
+        # Reached, and the command has caught up with the goal too (a lag hold or the
+        # acceleration window can leave it short while the arm passes the goal).
+        if np.max(np.abs(q - goal)) < tol and np.array_equal(backend.filter.q_cmd, goal):
             return q
         backend.send_positions(goal)
         backend.wait_for_tick()
@@ -228,7 +230,7 @@ def settle(
     Raises:
         HardwareError: The arm does not come to rest within ``timeout_s`` [s].
     """
-    goal = backend.filter.hold()
+    goal = backend.filter.q_cmd.copy()
     need = max(1, int(round(hold_s / backend.control_dt)))
     calm = 0
     for _ in range(need + int(np.ceil(timeout_s / backend.control_dt))):
