@@ -24,7 +24,7 @@ from robodress.actions.follow import PLANNER_SETTINGS, TrajectoryFollower, plan_
 from robodress.actions.solvers import SolverCache
 from robodress.errors import IKError, UnknownNameError
 from robodress.hal.base import JointState
-from robodress.ik import IKRequest, IKTerms
+from robodress.ik import IKRequest, IKResult, IKSolver, IKTerms
 
 log = logging.getLogger(__name__)
 
@@ -34,12 +34,48 @@ TARGET_SPACING = 0.04  # [m] between consecutive keyframe targets
 KEYFRAME_TOLERANCE = 0.03
 PLANNER_SLACK = -PLANNER_SETTINGS.margin  # contact the planner accepts as a start or goal
 KEYFRAME_MARGIN = 0.005  # [m] keyframes keep this far from static body parts
+# [deg] turns of a drag's offset about the limb tried for a target out of reach
+TURN_ANGLES = tuple(range(-90, 91, 15))
 
 
 def straight_targets(start: np.ndarray, goal: np.ndarray, spacing: float) -> list[np.ndarray]:
     """Points from ``start`` (excluded) to ``goal`` (included) at most ``spacing`` apart."""
     n = max(1, int(np.ceil(np.linalg.norm(goal - start) / spacing)))
     return [start + (goal - start) * (k / n) for k in range(1, n + 1)]
+
+
+def rotate_about(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """``v`` turned by ``angle`` [rad] about the unit ``axis`` (Rodrigues' formula)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return v * c + np.cross(axis, v) * s + axis * np.dot(axis, v) * (1.0 - c)
+
+
+def solve_target(
+    ctx: ActionContext,
+    solver: IKSolver,
+    target: np.ndarray,
+    q: np.ndarray,
+    stretch_direction: np.ndarray | None = None,
+) -> tuple[IKResult | None, str]:
+    """One collision-free IK keyframe for ``target`` from ``q``: (result, "") or (None, why)."""
+    result = solver.solve(
+        IKRequest(
+            targets=target,
+            q_n=q,
+            q_ref=q,
+            box=None,
+            stretch_direction=stretch_direction,
+            obstacles=ctx.world.obstacle_rows(KEYFRAME_MARGIN),
+            q_init=q,
+        )
+    )
+    if result.residual > KEYFRAME_TOLERANCE or result.min_clearance < -PLANNER_SLACK:
+        why = (
+            f"{result.residual:.3f} m from its target, clearance "
+            f"{result.min_clearance * 1e3:.2f} mm ({result.reason or result.status})"
+        )
+        return None, why
+    return result, ""
 
 
 def solve_keyframes(
@@ -63,30 +99,16 @@ def solve_keyframes(
     keyframes: list[np.ndarray] = []
     first_miss: str | None = None
     for i, target in enumerate(targets):
-        result = solver.solve(
-            IKRequest(
-                targets=target,
-                q_n=q,
-                q_ref=q,
-                box=None,
-                stretch_direction=stretch_direction,
-                obstacles=ctx.world.obstacle_rows(KEYFRAME_MARGIN),
-                q_init=q,
-            )
-        )
-        if result.residual > KEYFRAME_TOLERANCE or result.min_clearance < -PLANNER_SLACK:
-            miss = (
-                f"keyframe {i + 1}/{len(targets)}: {result.residual:.3f} m from its target, "
-                f"clearance {result.min_clearance * 1e3:.2f} mm ({result.reason or result.status})"
-            )
+        result, why = solve_target(ctx, solver, target, q, stretch_direction)
+        if result is None:
+            miss = f"keyframe {i + 1}/{len(targets)}: {why}"
             first_miss = first_miss or miss
             if not as_far_as_reachable:
                 raise IKError(miss)
             # A target out of reach is skipped: the path goes on to the next one that is
             # reachable (warm-started from the last keyframe), and the traversal ends at the
             # last reachable target.
-            log.info("traversal skips target %d/%d: it misses by %.3f m", i + 1, len(targets),
-                     result.residual)  # fmt: skip
+            log.info("traversal skips target %d/%d: %s", i + 1, len(targets), why)
             continue
         q = result.q
         keyframes.append(q)
@@ -211,9 +233,61 @@ class Drag(_PlannedTraversal):
             loop = ctx.world.garment.feature(self.offset_from).loop
             offset += p - obs.vertices[loop].mean(axis=0)
         self.applied_offset = offset
-        targets: list[np.ndarray] = []
-        for node in self.path_nodes(ctx, state.q, offset):
-            targets += straight_targets(p, node, TARGET_SPACING)
-            p = node
-        active = list(ctx.rig.effector(self.effector).chain)
-        return solve_keyframes(ctx, ([self.effector], active, IKTerms()), self.solvers, targets)
+        nodes = self.path_nodes(ctx, state.q, np.zeros(3))
+        axes = [nodes[min(k, len(nodes) - 1)] - nodes[max(k - 1, 0)] for k in range(len(nodes))]
+        if len(nodes) >= 2:
+            axes[0] = nodes[1] - nodes[0]  # the first leg runs to the wrist: the forearm's axis
+        base, leg_axes = [], []
+        start = p - offset  # the limb-side point the effector rides off now
+        for node, axis in zip(nodes, axes):
+            legs = straight_targets(start, node, TARGET_SPACING)
+            base += legs
+            leg_axes += [axis / max(np.linalg.norm(axis), 1e-9)] * len(legs)
+            start = node
+        return self._solve_turning(ctx, base, leg_axes, offset)
+
+    def _solve_turning(
+        self,
+        ctx: ActionContext,
+        limb_points: list[np.ndarray],
+        axes: list[np.ndarray],
+        offset: np.ndarray,
+    ) -> list[np.ndarray]:
+        """Keyframes riding ``offset`` off each limb point, turned about the limb if need be.
+
+        A held rim point that would pass out of the effector's reach (the far side of
+        the dressed arm, beyond its shoulder) is carried around the limb instead: the
+        offset turns about the limb's axis (its along-limb part unchanged, so the clamp
+        still leads the rim) by the smallest angle, from the last turn, that reaches.
+        The turn stays where it was for the next target, so the rim is not twisted back
+        and forth. A target no turn reaches is skipped, as in :func:`solve_keyframes`.
+        """
+        solver = self.solvers.get([self.effector], list(ctx.rig.effector(self.effector).chain),
+                                  IKTerms())  # fmt: skip
+        q = ctx.last_command()
+        keyframes: list[np.ndarray] = []
+        self.turns: list[float] = []
+        turn = 0.0
+        first_miss = ""
+        for i, (point, axis) in enumerate(zip(limb_points, axes)):
+            angles = TURN_ANGLES if np.linalg.norm(axis) > 0.5 else (0,)  # no axis: no turn
+            for angle in sorted(angles, key=lambda a: (abs(a - turn), abs(a))):
+                target = point + rotate_about(offset, axis, np.radians(angle))
+                result, why = solve_target(ctx, solver, target, q)
+                if result is not None:
+                    break
+                first_miss = first_miss or f"keyframe {i + 1}/{len(limb_points)}: {why}"
+            if result is None:
+                log.info("drag skips target %d/%d at every turn of its offset", i + 1,
+                         len(limb_points))  # fmt: skip
+                continue
+            if angle != turn:
+                log.info("drag target %d/%d: the offset turns %+.0f deg about the limb", i + 1,
+                         len(limb_points), angle)  # fmt: skip
+            turn = angle
+            q = result.q
+            keyframes.append(q)
+            self.turns.append(angle)
+        if not keyframes:
+            raise IKError(first_miss or "no targets")
+        return keyframes

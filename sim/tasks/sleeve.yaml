@@ -25,12 +25,20 @@ poses:
     {r_shoulder_pitch: 1.268, r_shoulder_roll: 0.843, r_shoulder_yaw: -1.5, r_elbow: 1.429,
      r_wrist_pitch: 0.154, r_wrist_roll: 0.0}
   raise: {r_shoulder_pitch: 1.35}
+  # The dressed arm reached forward and down, elbow open: the clamp can drag the rim past
+  # an open elbow and up to the shoulder from above. Alignment can leave the arm bent
+  # across the chest (the hand chases the opening), and a drag along a bent arm catches
+  # the rim at the elbow (measured on seed 5: whole-arm 0.39 without this move, 0.90 with).
+  dress: {r_shoulder_pitch: 0.89, r_shoulder_roll: 0.23, r_shoulder_yaw: -1.5, r_elbow: 0.68,
+          r_wrist_pitch: 0.47}
 actions:
   - {type: approach, effector: r_hand, feature: armhole, target: armhole_target, distance: 0.11,
      seed_pose: pre_align}
   - {type: align, effector: r_hand, feature: armhole, target: armhole_target, step: 0.007,
      timeout: 8.0}
   - {type: stretch, effector: r_hand, anchor: l_clamp, distance: 0.08}
+  # The seed's tracking action: back to the dressing style after the feedback phases.
+  - {type: track, poses: [dress], optional: true}
   - {type: drag, effector: l_clamp, along: [r_wrist_pitch, r_elbow, r_shoulder_pitch],
      offset_from: armhole, stop_short: 0.02}
   # Raise the dressed arm toward horizontal before letting go, so the sleeve does not

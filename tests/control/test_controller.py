@@ -140,3 +140,48 @@ def test_traversal_keyframes_skip_targets_out_of_reach(rig):
         solve_keyframes(ctx, key, solvers, [far, far])
     with pytest.raises(IKError, match="keyframe 1/2"):
         solve_keyframes(ctx, key, solvers, [far, near[0]], as_far_as_reachable=False)
+
+
+def test_rotate_about_keeps_the_along_axis_part_and_the_length():
+    from robodress.actions.traverse import rotate_about
+
+    axis = np.array([0.0, 0.6, 0.8])
+    v = np.array([0.3, -0.2, 0.5])
+    for angle in (0.3, -1.2, np.pi / 2):
+        w = rotate_about(v, axis, angle)
+        assert np.isclose(np.linalg.norm(w), np.linalg.norm(v))
+        assert np.isclose(w @ axis, v @ axis)
+        across_v, across_w = v - (v @ axis) * axis, w - (w @ axis) * axis
+        cos = across_v @ across_w / (np.linalg.norm(across_v) * np.linalg.norm(across_w))
+        assert np.isclose(cos, np.cos(angle))
+    np.testing.assert_allclose(rotate_about(np.array([1.0, 0, 0]), np.array([0, 0, 1.0]),
+                                            np.pi / 2), [0.0, 1.0, 0.0], atol=1e-12)  # fmt: skip
+
+
+def test_drag_turns_its_offset_about_the_limb_around_a_blocked_target(rig):
+    """A drag target blocked by the body is reached with the offset turned about the limb,
+    and the turn is kept for the next target rather than twisted back."""
+    from robodress.actions.solvers import SolverCache
+    from robodress.actions.traverse import Drag
+    from robodress.planning import ObstacleSpheres
+
+    _, ctx, _ = make(rig)
+    p = ctx.kin.site_pose(rig.home, "r_hand").p_world
+    axis = np.array([1.0, 0.0, 0.0])
+    offset = np.array([0.0, 0.0, 0.08])
+    limb = [p + np.array([0.02, 0.0, -0.08]), p + np.array([0.05, 0.0, -0.08])]
+    blocked = limb[0] + offset  # the first target sits inside a body sphere
+    ctx.world.obstacles = ObstacleSpheres(blocked[None, :], np.array([0.05]))
+    drag = Drag("drag", "r_hand", ["r_elbow"], np.zeros(3), 30.0,
+                SolverCache(rig, max_obstacles=1))  # fmt: skip
+    keyframes = drag._solve_turning(ctx, limb, [axis, axis], offset)
+    assert len(keyframes) == 2
+    turn = drag.turns[0]
+    assert turn != 0 and drag.turns == [turn, turn]
+    hand = ctx.kin.site_pose(keyframes[0], "r_hand").p_world
+    assert np.linalg.norm(hand - blocked) > 0.05  # went around the sphere ...
+    turned = limb[0] + np.array([0.0, -np.sin(np.radians(turn)), np.cos(np.radians(turn))]) * 0.08
+    assert np.linalg.norm(hand - turned) < 0.03  # ... to the turned target, same distance off
+    ctx.world.obstacles = ObstacleSpheres.empty()
+    drag._solve_turning(ctx, limb, [axis, axis], offset)
+    assert drag.turns == [0, 0]  # nothing in the way: no turn
