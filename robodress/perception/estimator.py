@@ -80,6 +80,11 @@ class EstimatorSettings:
         max_prediction: Largest predicted step of a vertex [m].
         hole_px: Pixels without depth within this of a measurement are holes (stereo
             edges, grazing surfaces), not empty space [px].
+        grip_follow: Length [m] over which the cloth follows a moving grip in the warm
+            start: between frames each vertex moves by the grip's translation times
+            ``exp(-d / grip_follow)``, ``d`` its rest-shape distance from the gripped
+            vertices (0 = off). Depth shows a sleeve's surface but not its slide along
+            the arm it is dragged up; this predicts that slide from the known grip.
     """
 
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
@@ -94,6 +99,7 @@ class EstimatorSettings:
     prediction: float = 0.0
     max_prediction: float = 0.03
     hole_px: int = 3
+    grip_follow: float = 0.0
 
     def __post_init__(self) -> None:
         if self.stride < 1:
@@ -130,6 +136,8 @@ class Estimate:
 class _Grip:
     vertex_ids: np.ndarray
     local: np.ndarray  # offsets in the body frame, shape (k, 3)
+    follow: np.ndarray  # per-vertex share of the grip's motion in the warm start, (n,)
+    last_centre: np.ndarray | None = None  # the pins' centre at the last accepted frame
 
 
 class ClothEstimator:
@@ -195,7 +203,12 @@ class ClothEstimator:
         pos = self.vertices[ids] if positions is None else np.asarray(positions, float)
         T = np.asarray(T_world_body, dtype=float)
         local = (pos.reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
-        self._grips[effector] = _Grip(ids, local)
+        follow = np.zeros(self.garment.n_vertices)
+        if self.settings.grip_follow > 0 and ids.size:
+            rest = self.garment.vertices
+            d = np.min(np.linalg.norm(rest[:, None, :] - rest[None, ids, :], axis=2), axis=1)
+            follow = np.exp(-d / self.settings.grip_follow)
+        self._grips[effector] = _Grip(ids, local, follow, pos.reshape(-1, 3).mean(axis=0))
 
     def release(self, effector: str) -> None:
         """Unpin ``effector``'s vertices (no-op when it holds nothing)."""
@@ -285,7 +298,9 @@ class ClothEstimator:
         empty = empty_pixels(depth, max(1, -(-s.hole_px // s.stride)))
         view = CameraView(_strided_K(frame.K, s.stride), frame.T_world_camera, depth, cloth, empty)
         limbs = occluders if s.push_out else ()
-        fit = self.registration.fit(self._predict(frame.stamp), cloud, view, pins, limbs)
+        fit = self.registration.fit(
+            self._predict(frame.stamp) + self._grip_motion(body_poses), cloud, view, pins, limbs
+        )
         t3 = time.perf_counter()
         dt = frame.stamp - self.stamp
         if dt > 0:
@@ -313,6 +328,20 @@ class ClothEstimator:
         norm = np.linalg.norm(step, axis=1, keepdims=True)
         step *= np.minimum(1.0, s.max_prediction / np.maximum(norm, 1e-12))
         return self.vertices + step
+
+    def _grip_motion(self, body_poses: Mapping[str, np.ndarray]) -> np.ndarray:
+        """How far the cloth moved with its grips since the last frame (``grip_follow``).
+
+        Also records the grips' centres for the next frame.
+        """
+        motion = np.zeros_like(self.vertices)
+        for eff, g in self._grips.items():
+            T = np.asarray(body_poses[eff], dtype=float)
+            centre = (g.local @ T[:3, :3].T + T[:3, 3]).mean(axis=0)
+            if g.last_centre is not None:
+                motion += g.follow[:, None] * (centre - g.last_centre)
+            g.last_centre = centre
+        return motion
 
     # --- output --------------------------------------------------------------------------
     def age(self, now: float) -> float:

@@ -165,3 +165,23 @@ def test_a_strided_frame_gives_fewer_points_and_a_similar_fit(sleeve, camera):
     err_full = np.linalg.norm(full.vertices - target, axis=1).mean()
     err_half = np.linalg.norm(est.vertices - target, axis=1).mean()
     assert err_half < 1.5 * err_full + 0.002
+
+
+def test_the_warm_start_follows_a_moving_grip(sleeve, camera):
+    """A sleeve slid along its own axis looks the same to depth; with ``grip_follow`` the
+    estimate slides with the grip that moves it, without it the estimate stays behind."""
+    K, T = camera
+    ids = sleeve.feature("armhole").loop
+    rest = world(sleeve.vertices)
+    errors = {}
+    for follow in (0.0, 1.0):
+        est = ClothEstimator(sleeve, rest, EstimatorSettings(grip_follow=follow), stamp=0.0)
+        est.grip("l_clamp", ids, _pose())
+        for k in (1, 2, 3):  # 1 cm per frame toward the cuff
+            truth = world(sleeve.vertices - np.array([0.0, 0.0, 0.01 * k]))
+            body = _pose(t=truth[0] - rest[0])
+            out = est.update(render(K, T, truth, sleeve.faces, 0.04 * k), [], {"l_clamp": body})
+            assert out.ok
+        far = np.argsort(sleeve.vertices[:, 2])[:50]  # the cuff end, 45 cm from the grip
+        errors[follow] = np.linalg.norm(out.vertices[far] - truth[far], axis=1).mean()
+    assert errors[1.0] < 0.6 * errors[0.0], errors
