@@ -4,6 +4,14 @@ Each tick: read the state, step the current action, pass its target (or the
 last command, to hold) through the backend's safety filter, log the tick, wait
 for the next tick. Overruns (a tick longer than the control period in real-time
 mode) are logged; repeated overruns slow the task down, then stop it safely.
+
+A joint whose measured position trails its last command by more than the stall bound
+is blocked (the arm pushes against the other arm, the body or a taut garment): the run
+stops with the failure ``blocked`` and the rig is told to hold where it *is*, so no
+servo goes on pushing. Without that stop a position servo presses at full torque while
+the command runs ahead, and when the obstacle gives way it snaps back faster than its
+speed limit (measured in the twin: two hands pressed together at 62 N, the elbow 1.1 rad
+behind its command, then 13 % over its speed limit once free).
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ import numpy as np
 from robodress.actions.base import ActionContext, ActionPrimitive, Status
 from robodress.control.ticklog import TickLog
 from robodress.errors import RobodressError
+from robodress.safety import lagging_joints
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +61,11 @@ class RunResult:
 
 TickHook = Callable[[int, dict], None]
 
+#: Default stall bound [rad]: a joint this far behind its command is blocked. The twin's
+#: position servos trail by at most 0.28 rad at full speed under gravity (largest over
+#: whole sleeve runs), a blocked one by more than 1 rad.
+STALL_LAG = 0.4
+
 
 class Controller:
     """Runs actions one after another, one step per control tick.
@@ -62,6 +76,8 @@ class Controller:
         realtime: True on hardware or a real-time twin: overruns are counted and acted on.
         max_overruns: Consecutive overruns before the task is slowed; twice that stops it.
         on_tick: Optional hook called after each tick (progress bars, shadows, recorders).
+        stall_lag: A joint trailing its last command by more than this is blocked and
+            stops the run [rad]; None switches the check off.
     """
 
     def __init__(
@@ -71,8 +87,12 @@ class Controller:
         realtime: bool = False,
         max_overruns: int = 5,
         on_tick: TickHook | None = None,
+        stall_lag: float | None = STALL_LAG,
     ) -> None:
+        if stall_lag is not None and not stall_lag > 0:
+            raise ValueError(f"stall_lag must be > 0 or None, got {stall_lag}")
         self.ctx = ctx
+        self.stall_lag = stall_lag
         self.ticklog = ticklog
         self.realtime = realtime
         self.max_overruns = max_overruns
@@ -99,6 +119,7 @@ class Controller:
                 while True:
                     tick_start = time.perf_counter()
                     state = backend.read_state()
+                    self._check_stall(state.q, outcome)
                     step = action.step(self.ctx, state)
                     step_ms = (time.perf_counter() - tick_start) * 1e3
                     if step.stop:
@@ -157,6 +178,8 @@ class Controller:
         except _Stop as stop:
             result.failure, result.reason = stop.failure, stop.reason
             log.warning("run stopped: %s (%s)", stop.failure, stop.reason)
+            if stop.hold_measured is not None:
+                backend.filter.reset(stop.hold_measured)  # stop pushing: hold where it is
             backend.safe_stop()
         except RobodressError as exc:
             result.failure, result.reason = _failure_class(exc), str(exc)
@@ -169,6 +192,28 @@ class Controller:
             backend.safe_stop()
         return self._finish(result, tick, t0, wall0)
 
+    def _check_stall(self, q: np.ndarray, outcome: ActionOutcome) -> None:
+        """Stop the run when an arm joint trails its last command by more than the bound.
+
+        Gripper joints are left out: a gripper closing on cloth stops short by design.
+        """
+        if self.stall_lag is None:
+            return
+        q_cmd = self.ctx.backend.filter.q_cmd
+        arm = self.ctx.rig.arm_joint_indices
+        blocked = arm[lagging_joints(q[arm], q_cmd[arm], self.stall_lag)]
+        if not blocked.size:
+            return
+        names = self.ctx.rig.joint_names
+        worst = int(blocked[np.argmax(np.abs(q - q_cmd)[blocked])])
+        reason = (
+            f"{names[worst]} trails its command by {abs(q[worst] - q_cmd[worst]):.2f} rad "
+            f"(stall bound {self.stall_lag:g} rad; blocked: "
+            f"{', '.join(names[i] for i in blocked)}): the arm is blocked, held where it is"
+        )
+        outcome.status, outcome.failure, outcome.reason = "failed", "blocked", reason
+        raise _Stop("blocked", reason, hold_measured=q)
+
     def _finish(self, result: RunResult, tick: int, t0: float, wall0: float) -> RunResult:
         result.ticks = tick
         result.sim_seconds = self.ctx.backend.read_state().stamp - t0
@@ -179,10 +224,11 @@ class Controller:
 
 
 class _Stop(Exception):
-    def __init__(self, failure: str, reason: str) -> None:
+    def __init__(self, failure: str, reason: str, hold_measured: np.ndarray | None = None) -> None:
         super().__init__(reason)
         self.failure = failure
         self.reason = reason
+        self.hold_measured = hold_measured
 
 
 def _failure_class(exc: RobodressError) -> str:

@@ -24,6 +24,7 @@ FAILURES = (
     "pierced",
     "wrong opening",
     "grip lost",
+    "blocked",
     "IK or planning failure",
     "sim diverged",
     "timeout",

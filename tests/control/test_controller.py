@@ -86,6 +86,47 @@ def test_an_error_inside_an_action_ends_in_a_safe_stop_with_a_failure_class(rig)
     assert "goal" in result.reason
 
 
+class Blocked(KinematicBackend):
+    """An exact rig one joint of which stops at ``wall`` (an arm pressed against something)."""
+
+    def __init__(self, rig, joint: int, wall: float) -> None:
+        super().__init__(rig)
+        self.joint, self.wall = joint, wall
+
+    def _wait_for_tick(self) -> float:
+        t = super()._wait_for_tick()
+        self._q[self.joint] = min(self._q[self.joint], self.wall)
+        return t
+
+
+def test_a_blocked_joint_stops_the_run_and_the_rig_holds_where_it_is(rig):
+    elbow = rig.joint_index("r_elbow")
+    backend = Blocked(rig, elbow, wall=rig.home[elbow] + 0.1)
+    backend.connect()
+    ctx = ActionContext(backend, rig, MujocoKinematics(rig), World(), np.random.default_rng(0))
+    goal = rig.home.copy()
+    goal[elbow] += 1.0
+    result = Controller(ctx, TickLog(None)).run([Track("track", [goal], np.array([elbow]))])
+    assert result.failure == "blocked"
+    assert "r_elbow trails its command by 0.4" in result.reason
+    assert result.outcomes[-1].failure == "blocked"
+    # The last command is the measured pose: the servo no longer pushes into the wall.
+    assert backend.commands[-1][elbow] == pytest.approx(rig.home[elbow] + 0.1)
+    # Stopped as soon as the lag passed the bound (0.4 rad), not at the end of the move.
+    assert result.ticks < 0.9 / (rig.v_max[elbow] * rig.control_dt)
+
+
+def test_a_gripper_stopped_by_the_cloth_is_not_a_stall(rig):
+    clamp = rig.joint_index("l_clamp")
+    backend = Blocked(rig, clamp, wall=rig.home[clamp])  # it never closes
+    backend.connect()
+    ctx = ActionContext(backend, rig, MujocoKinematics(rig), World(), np.random.default_rng(0))
+    goal = rig.home.copy()
+    goal[clamp] = rig.q_max[clamp]
+    result = Controller(ctx, TickLog(None)).run([Greedy(goal, ticks=60)])
+    assert result.completed and result.failure is None
+
+
 @pytest.mark.parametrize("bad", ["left_foot"])
 def test_grip_on_an_unknown_effector_fails_cleanly(rig, bad):
     backend, ctx, log = make(rig)
