@@ -43,6 +43,8 @@ class Align(ActionPrimitive):
         timeout: Time budget [s]; then the action fails (``miss``, ``caught`` or ``pierced``).
         orientation_weight: Weight of E_orientation.
         solvers: The run's IK solver cache.
+        tie_tolerance: Geodesic near-tie band of the goal direction [m] (see
+            :func:`robodress.cloth.cubemap.pick_goal`); 0 is the seed's nearest point.
     """
 
     kind = "align"
@@ -57,8 +59,10 @@ class Align(ActionPrimitive):
         timeout: float,
         orientation_weight: float,
         solvers: SolverCache,
+        tie_tolerance: float = 0.0,
     ) -> None:
         super().__init__(label)
+        self.tie_tolerance = tie_tolerance
         self.effector = effector
         self.feature = feature
         self.target = target
@@ -102,7 +106,9 @@ class Align(ActionPrimitive):
             )
         eye = ctx.kin.site_pose(state.q, self.effector)
         t0 = time.perf_counter()
-        pick = self.goal.pick(obs.vertices, eye.p_world, eye.R_world_site)
+        pick = self.goal.pick(
+            obs.vertices, eye.p_world, eye.R_world_site, tie_tolerance=self.tie_tolerance
+        )
         pick_ms = (time.perf_counter() - t0) * 1e3
         info: dict = {"pick_ms": pick_ms}
         # Success test on the measured pose: wrist (parent joint) to hand centre.

@@ -44,7 +44,8 @@ class GoalPick:
     """The visible cloth point with the smallest value.
 
     Attributes:
-        direction: Unit world direction from the effector to the point. Shape (3,).
+        direction: Unit world direction from the effector to the point (with a tie
+            tolerance, to the near-ties' mean: see :func:`pick_goal`). Shape (3,).
         point: The point on the cloth, world frame [m]. Shape (3,).
         value: Its interpolated value (the geodesic distance [m]).
         face: Cube face index 0..5 (see :data:`FACE_BASES`).
@@ -174,10 +175,27 @@ def pick_goal(
     res: int = 32,
     occluders: ArrayLike | None = None,
     cull_back_faces: bool = True,
+    tie_tolerance: float = 0.0,
 ) -> GoalPick | None:
     """The visible point of smallest value, as :func:`render_cubemap` then :meth:`CubeMap.pick`.
 
-    Same arguments as :func:`render_cubemap`; skips building the images.
+    Skips building the images.
+
+    Args:
+        positions: Vertex positions, world [m]. Shape (n, 3).
+        faces: Triangles. Shape (m, 3).
+        values: Per-vertex value (geodesic distance [m]). Shape (n,).
+        eye: Effector position, world [m]. Shape (3,).
+        rotation: R_world_eff. Shape (3, 3).
+        res: Pixels per face side.
+        occluders: Extra opaque triangles, world [m]. Shape (k, 3, 3).
+        cull_back_faces: As in :func:`render_cubemap`.
+        tie_tolerance: With ``> 0``, the direction is the mean of the directions of every
+            pixel whose value is within this much of the smallest [m] (the point, value
+            and pixel stay the best pixel's). When the target ring itself is in view,
+            all of its pixels have a distance near zero and the single smallest one is
+            any point of the ring, from tick to tick: the mean of the near-ties points
+            into the ring instead of at one of its edges. 0 is the seed's rule.
 
     Returns:
         The pick, or None if no cloth is visible.
@@ -196,7 +214,23 @@ def pick_goal(
     direction = pixel_direction(rot, res, face, u, v)
     depth = float(hits.t[best]) * float(_ray_lengths(res)[pixel])
     tri = int(hits.tri[best])
-    return GoalPick(direction, eye + depth * direction, value, face, (u, v), tri)
+    point = eye + depth * direction
+    if tie_tolerance > 0:
+        near = hits.pixel[hits.value <= value + tie_tolerance]
+        if len(near) > 1:
+            mean = _local_directions(res)[near].sum(axis=0) @ rot.T
+            norm = float(np.linalg.norm(mean))
+            if norm > 1e-6 * len(near):  # ties all around the eye cancel: keep the best
+                direction = mean / norm
+    return GoalPick(direction, point, value, face, (u, v), tri)
+
+
+@lru_cache(maxsize=8)
+def _local_directions(res: int) -> NDArray[np.float64]:
+    """Unit pixel directions in the effector frame, flat pixel order. Shape (6 res^2, 3)."""
+    out = pixel_directions(np.eye(3), res).reshape(-1, 3)
+    out.setflags(write=False)
+    return out
 
 
 def _render(

@@ -80,8 +80,12 @@ class AlignmentGoal:
         eye: ArrayLike,
         rotation: ArrayLike,
         occluders: ArrayLike | None = None,
+        tie_tolerance: float = 0.0,
     ) -> GoalPick | None:
-        """The intermediate goal, or None when no cloth is visible. Args as :meth:`render`."""
+        """The intermediate goal, or None when no cloth is visible.
+
+        Args as :meth:`render`; ``tie_tolerance`` [m] as in :func:`pick_goal`.
+        """
         return pick_goal(
             self.two_layer.update(vertices),
             self.two_layer.faces,
@@ -90,4 +94,5 @@ class AlignmentGoal:
             rotation,
             self.res,
             occluders,
+            tie_tolerance=tie_tolerance,
         )

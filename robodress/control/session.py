@@ -108,6 +108,7 @@ def build_actions(
                     a.timeout,
                     a.orientation_weight,
                     solvers,
+                    tie_tolerance=a.tie_tolerance,
                 )
             )
         elif a.type == "stretch":

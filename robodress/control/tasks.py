@@ -103,6 +103,13 @@ class AlignAction(_Strict):
     step: float = Field(0.007, gt=0.0, le=0.03, description="[m] per tick")
     timeout: float = Field(8.0, gt=0.0, le=120.0, description="[s]")
     orientation_weight: float = Field(0.05, ge=0.0)
+    tie_tolerance: float = Field(
+        0.0,
+        ge=0.0,
+        le=0.05,
+        description="[m] head for the mean direction of every visible point within this "
+        "geodesic distance of the nearest (0: the nearest point alone, the seed's rule)",
+    )
 
 
 class StretchAction(_Strict):

@@ -76,6 +76,26 @@ def test_pick_from_inside_tube_points_to_target_ring(tube):
     assert len(values) == 2 * n
 
 
+def test_a_tie_tolerance_heads_into_the_target_ring_not_at_one_point_of_it(tube):
+    g, tl = tube
+    p = tl.rest_positions
+    values = np.abs(p[:, 2] + 0.09) + np.where(tl.layer == 1, 0.0, 1.0)
+    eye = np.array([0.0, 0.01, -0.02])  # inside the opening, 7 cm before the ring
+    down = np.array([0.0, 0.0, -1.0])  # the sleeve's axis, into the ring's centre
+    for seed in range(4):
+        rot = Rotation.random(random_state=seed).as_matrix()
+        nearest = pick_goal(p, tl.faces, values, eye, rot)
+        mean = pick_goal(p, tl.faces, values, eye, rot, tie_tolerance=0.01)
+        # The seed's pick aims at one point of the ring, about 40 degrees off the axis...
+        assert np.degrees(np.arccos(nearest.direction @ down)) > 30
+        # ...the near-ties' mean aims through the ring: toward its centre from 1 cm off the
+        # axis is 8 degrees off it (cube pixels are not equal in solid angle: 8-13 here).
+        assert np.degrees(np.arccos(mean.direction @ down)) < 15
+        assert np.linalg.norm(mean.direction) == pytest.approx(1.0)
+        # The picked point and its value stay the nearest pixel's.
+        assert (mean.face, mean.pixel, mean.value) == (nearest.face, nearest.pixel, nearest.value)
+
+
 def test_occluders_hide_cloth_and_empty_view(tube):
     g, tl = tube
     p = tl.rest_positions

@@ -162,6 +162,28 @@ def test_start_overlapping_within_tolerance_leaves_without_going_deeper(rig, que
     assert err.value.status == PlanStatus.START_INVALID
 
 
+def test_actions_leave_a_start_the_safety_filters_braking_carried_into_contact(rig, queries):
+    from robodress.actions.follow import PLANNER_SETTINGS
+
+    q = pick(queries, 6, "torso")
+    j = q["joints"]
+    checker, _ = make_checker(rig, q["q_start"], j)
+    line = dense(np.stack([q["q_start"][j], q["q_goal"][j]]), 1e-4)
+    clear = checker.min_clearance(line)
+    start = q["q_start"].copy()
+    start[j] = line[int(np.flatnonzero(clear < -1e-3)[0])]  # about 1 mm into contact
+    depth = checker.min_clearance(start[j][None])[0]
+    assert -2e-3 < depth < -1e-4  # beyond the IK keyframes' tolerance
+    with pytest.raises(PlanningError):
+        plan_path(rig, start, q["q_goal"], joints=j, rng=np.random.default_rng(0))
+    path = plan_path(
+        rig, start, q["q_goal"], joints=j, rng=np.random.default_rng(0), settings=PLANNER_SETTINGS
+    )
+    assert np.array_equal(path.q[0], start)
+    assert checker.min_clearance(dense(path.q[:, j], 0.001)).min() >= depth - 1e-12
+    assert checker.is_valid(path.q[1:, j]).all()
+
+
 def test_zero_length_query(rig):
     from robodress.planning import time_parameterize
     from robodress.safety import JointLimits
