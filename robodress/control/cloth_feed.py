@@ -129,7 +129,7 @@ class CameraClothFeed:
         """
         from robodress.perception.estimator import EstimatorSettings  # noqa: PLC0415
 
-        settings = EstimatorSettings(stride=spec.stride)
+        settings = EstimatorSettings(stride=spec.stride, grip_follow=spec.grip_follow)
         estimator = ClothEstimator(scene.garment, start_vertices, settings, stamp=stamp)
         return cls(
             camera,

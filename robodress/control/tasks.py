@@ -172,6 +172,13 @@ class CameraSpec(_Strict):
         "the same on every machine) or the GL renderer (the whole scene)",
     )
     stride: int = Field(1, ge=1, le=8, description="use every n-th pixel row and column")
+    grip_follow: float = Field(
+        0.0,
+        ge=0.0,
+        le=2.0,
+        description="[m] the estimate's warm start slides the cloth with a moving grip over "
+        "this rest distance from the gripped vertices (0: off; see EstimatorSettings)",
+    )
 
 
 class Task(_Strict):

@@ -76,6 +76,15 @@ class ReplayCamera:
         self.closed = True
 
 
+def test_the_task_cameras_grip_follow_reaches_the_estimator(rig, scene):
+    backend = SimBackend(scene)
+    with backend:
+        spec = CameraSpec(noise=False, grip_follow=0.3)
+        feed = twin_cloth_feed(spec, backend, MujocoKinematics(rig), [], np.random.default_rng(0))
+        assert feed.estimator.settings.grip_follow == 0.3
+        assert feed.estimator.settings.stride == spec.stride
+
+
 def test_threaded_feed_publishes_fresh_estimates_and_goes_stale_when_the_camera_stops(rig, scene):
     import time
 
