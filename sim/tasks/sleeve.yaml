@@ -34,8 +34,12 @@ poses:
 actions:
   - {type: approach, effector: r_hand, feature: armhole, target: armhole_target, distance: 0.11,
      seed_pose: pre_align}
+  # Head for the mean of the near-tie points (within 1 cm of geodesic distance) rather
+  # than the single nearest: once the target ring is in view every ring pixel is nearest
+  # by a hair and the hand chased a different edge of the ring each tick (measured over
+  # seeds 0-19, 100-119, 200-219: 59/60 dressed with the mean, 57/60 without).
   - {type: align, effector: r_hand, feature: armhole, target: armhole_target, step: 0.007,
-     timeout: 8.0}
+     timeout: 8.0, tie_tolerance: 0.01}
   - {type: stretch, effector: r_hand, anchor: l_clamp, distance: 0.08}
   # The seed's tracking action: back to the dressing style after the feedback phases.
   - {type: track, poses: [dress], optional: true}
