@@ -96,7 +96,11 @@ class RegistrationSettings:
         clearance: Vertices end at least this far outside every capsule [m].
         w_limb: None: vertices are moved out of the capsules after the fit (hard);
             a weight: inside vertices are pulled to the surface inside the solve (soft,
-            the data may disagree).
+            the data may disagree). The hand pushes the rim ahead of it, and the cloth it
+            touches is cut out of the cloud with the robot; at 0.2 alignment often
+            stopped on a crossing of the estimated rim while the hand was still outside
+            the true armhole. Camera-fed sleeve dressing, seeds 0-19: 70 % at 0.2, 75 %
+            at 2, 95 % at 6 (`benchmarks/README.md`).
     """
 
     iterations: int = 2
@@ -120,7 +124,7 @@ class RegistrationSettings:
     observed_dist: float = 0.012
     inferred_confidence: float = 0.5
     clearance: float = 0.003
-    w_limb: float | None = 0.2
+    w_limb: float | None = 6.0
 
     def __post_init__(self) -> None:
         if self.iterations < 0 or self.coarse_iterations < 0:

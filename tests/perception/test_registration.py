@@ -77,7 +77,8 @@ def test_pins_hold_exactly_and_limbs_push_the_cloth_out(registration, sleeve):
     arm = [(top + 0.15 * along + 0.03 * side, bottom + 0.03 * side, 0.04)]
     assert capsule_clearance(X, arm).min() < -0.005
     free = np.setdiff1d(np.arange(len(X)), loop)
-    # soft (the default): the limb pulls the cloth toward its surface inside the solve
+    # soft (the default): the limb pulls the cloth toward its surface inside the solve,
+    # strongly enough (w_limb 6) that the cloth is out of it after a few frames
     depth = [np.minimum(capsule_clearance(X[free], arm), 0.0).mean()]
     for _ in range(10):  # ten frames
         result = registration.fit(X, np.zeros((0, 3)), None, (loop, pins), arm)
@@ -85,8 +86,9 @@ def test_pins_hold_exactly_and_limbs_push_the_cloth_out(registration, sleeve):
         depth.append(np.minimum(capsule_clearance(X[free], arm), 0.0).mean())
     assert np.array_equal(result.vertices[loop], pins)
     assert np.all(result.confidence[loop] == 1.0)
-    assert np.all(np.diff(depth) > 0)  # the penetration shrinks every frame
-    assert depth[-1] > 0.5 * depth[0]
+    assert np.all(np.diff(depth) >= 0)  # the penetration never grows
+    assert depth[1] > 0.1 * depth[0]  # most of it goes in the first frame
+    assert depth[-1] == 0.0  # and all of it within ten
     # hard: every free vertex ends outside, pins still exact
     hard = TemplateRegistration(sleeve.vertices, sleeve.faces, RegistrationSettings(w_limb=None))
     X = world(sleeve.vertices)
