@@ -52,6 +52,8 @@ def _trial(args: tuple[str, int, str]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from robodress.control.hil.shadow import SHADOW_TOLERANCE
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="sleeve")
     parser.add_argument("--trials", type=int, default=20)
@@ -88,6 +90,11 @@ def main(argv: list[str] | None = None) -> int:
         "safety_violations": sum(r["safety_violations"] for r in results),
         "max_speed_ratio": max(r["max_speed_ratio"] for r in results),
         "pierced_trials": sum(r["pierced"] for r in results),
+        # Robot-robot and robot-body clearance of the commanded poses (< 0: overlap).
+        "min_command_clearance_mm": 1e3 * min(r["min_command_clearance_m"] for r in results),
+        "command_overlap_trials": sum(
+            r["min_command_clearance_m"] < -SHADOW_TOLERANCE for r in results
+        ),
         "failures": dict(failures),
         "median_peak_contact_force_n": statistics.median(
             r["peak_contact_force_n"] for r in results
@@ -100,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
         f"\n{args.task}: {sum(success)}/{trials} dressed ({summary['success_rate']:.0%}), "
         f"median whole-arm ratio {summary['median_whole_arm_ratio']:.2f}, "
         f"safety violations {summary['safety_violations']}, failures {dict(failures) or 'none'}"
+        f"\nmin commanded clearance {summary['min_command_clearance_mm']:.2f} mm "
+        f"({summary['command_overlap_trials']} trials overlap more than "
+        f"{SHADOW_TOLERANCE * 1e3:g} mm)"
     )
     if args.json:
         print(json.dumps(summary))

@@ -121,7 +121,10 @@ class Align(ActionPrimitive):
         self.crossed |= crossed
         info.update(crossed=crossed, pierced=through)
         if crossed and not through:
-            return StepResult(None, Status.DONE, info=info)
+            # Stop dead on the last IK answer: braking within the acceleration bound would
+            # carry the command past it, off what the IK certified (measured on sleeve
+            # seed 12: 2.1 mm into the other arm's spheres over the next five ticks).
+            return StepResult(None, Status.DONE, info=info, stop=True)
         if self.elapsed(state) >= self.timeout:
             failure = "pierced" if through else ("caught" if self.crossed else "miss")
             reason = f"not aligned after {self.timeout:g} s"

@@ -98,8 +98,7 @@ class Approach(ActionPrimitive):
                 f"{self.label}: the approach pose misses its target by {result.residual:.3f} m"
             )
         self.goal, self.normal = goal, n
-        trajectory, _ = plan_through(ctx, [result.q], np.array(active))
-        self._follower = TrajectoryFollower(trajectory)
+        self._follower, _ = plan_through(ctx, [result.q], np.array(active))
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         if self._follower is None:

@@ -12,7 +12,7 @@ import numpy as np
 from robodress.actions.base import ActionContext, Status, StepResult
 from robodress.hal.base import JointState
 from robodress.planning import JointPath, PlannerSettings, make_chord_check, plan_path
-from robodress.planning.timing import Trajectory, time_parameterize
+from robodress.planning.timing import ChordCheck, Trajectory, time_parameterize
 
 # IK keyframes may touch (the IK's sphere gaps are active at 0 and come back at +-1e-11 m):
 # the planner accepts contact within this numerical slack, no penetration beyond it.
@@ -24,6 +24,8 @@ from robodress.planning.timing import Trajectory, time_parameterize
 PLANNER_SETTINGS = PlannerSettings(margin=-1e-6, endpoint_tolerance=2e-3)
 SETTLE_TOLERANCE = 0.02  # [rad] measured vs. final sample before a move counts as done
 SETTLE_SECONDS = 1.0  # how long a move may take to settle after its last sample
+OFF_TRAJECTORY = 1e-6  # [rad] a command this far from its sample was held or clipped
+REFUSED_SECONDS = 1.0  # a move whose commands keep being refused this long fails
 
 
 def plan_through(
@@ -31,11 +33,12 @@ def plan_through(
     keyframes: list[np.ndarray],
     joints: np.ndarray,
     settings: PlannerSettings | None = None,
-) -> tuple[Trajectory, JointPath]:
+) -> tuple[TrajectoryFollower, JointPath]:
     """Plan from the last command through ``keyframes`` (full joint vectors) and time it.
 
     Each leg is a collision-free RRT-Connect path; the legs are joined and timed as
-    one path so the motion does not stop at each keyframe.
+    one path so the motion does not stop at each keyframe. Returns the follower that
+    feeds the timed path to the controller, and the path.
     """
     q = ctx.last_command()
     waypoints = [q[None]]
@@ -69,19 +72,57 @@ def plan_through(
         settings or PLANNER_SETTINGS,
         endpoints=tuple(leg_ends),
     )
-    return time_parameterize(path, ctx.backend.limits, ctx.dt, chord_check=chord_check), path
+    trajectory = time_parameterize(path, ctx.backend.limits, ctx.dt, chord_check=chord_check)
+    arm = np.intersect1d(joints, ctx.rig.arm_joint_indices)
+    return TrajectoryFollower(trajectory, chord_check, arm), path
 
 
 class TrajectoryFollower:
-    """Feeds a timed trajectory to the controller, then waits for the rig to settle."""
+    """Feeds a timed trajectory to the controller, then waits for the rig to settle.
 
-    def __init__(self, trajectory: Trajectory) -> None:
+    The samples are certified (on the planned path, straight steps between them checked)
+    only while the safety filter passes each one unchanged. When the backend held a
+    command (a Dynamixel write blocked by a stale read) or the filter clipped one, the
+    trajectory is no longer where the rig is: the follower stops the command dead and
+    times the rest of the path again from there, rather than letting the filter chase
+    later samples off the path.
+
+    Args:
+        trajectory: The timed path; ``q[0]`` is the last command when following starts.
+        chord_check: The plan's chord check (see :func:`plan_through`), used again for
+            the re-timed rest.
+        watched: The joints whose commands must match the samples (default: all). A
+            gripper the backend drives toward open or closed is left out.
+    """
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        chord_check: ChordCheck | None = None,
+        watched: np.ndarray | None = None,
+    ) -> None:
         self.trajectory = trajectory
+        self.chord_check = chord_check
+        self.watched = (
+            np.arange(trajectory.q.shape[1]) if watched is None else np.asarray(watched, int)
+        )
         self.k = 0
         self.settle_ticks = 0
+        self.retimes = 0
+        self.retimes_in_a_row = 0
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         traj = self.trajectory
+        if self.k > 0:
+            sent = traj.q[min(self.k, len(traj.q)) - 1]
+            last = ctx.last_command()
+            w = self.watched
+            if np.max(np.abs(last[w] - sent[w]), initial=0.0) > OFF_TRAJECTORY:
+                if self.retimes_in_a_row * ctx.dt >= REFUSED_SECONDS:
+                    reason = f"the rig refused or changed its commands for {REFUSED_SECONDS:g} s"
+                    return StepResult(None, Status.FAILED, "blocked", reason, stop=True)
+                return self._retime(ctx, last)
+            self.retimes_in_a_row = 0
         k = min(self.k, len(traj.q) - 1)
         target = traj.q[k]
         self.k += 1
@@ -94,3 +135,21 @@ class TrajectoryFollower:
         if lag <= SETTLE_TOLERANCE or self.settle_ticks * ctx.dt >= SETTLE_SECONDS:
             return StepResult(target, Status.DONE, info=info)
         return StepResult(target, info=info)
+
+    def _retime(self, ctx: ActionContext, last: np.ndarray) -> StepResult:
+        """Hold at ``last`` (velocity zero) and time the path's rest from there."""
+        traj = self.trajectory
+        sent = min(self.k, len(traj.q)) - 1
+        w = self.watched
+        # The sample nearest the real command, among those sent: the path goes on after it.
+        j = int(np.argmin(np.max(np.abs(traj.q[: sent + 1, w] - last[w]), axis=1)))
+        rest = np.vstack([last[None], traj.q[j + 1 :]])
+        unwatched = np.setdiff1d(np.arange(len(last)), w)
+        rest[:, unwatched] = last[unwatched]  # the backend drives those (a gripper)
+        self.trajectory = time_parameterize(
+            rest, ctx.backend.limits, ctx.dt, chord_check=self.chord_check
+        )
+        self.k = 1  # this tick holds ``last`` = the new q[0]
+        self.retimes += 1
+        self.retimes_in_a_row += 1
+        return StepResult(None, info={"retimed": self.retimes}, stop=True)

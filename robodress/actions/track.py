@@ -36,7 +36,7 @@ class Track(ActionPrimitive):
     def start(self, ctx: ActionContext, state: JointState) -> None:
         super().start(ctx, state)
         try:
-            trajectory, path = plan_through(ctx, self.poses, self.joints)
+            follower, path = plan_through(ctx, self.poses, self.joints)
         except PlanningError as exc:
             if not self.optional:
                 raise
@@ -44,7 +44,7 @@ class Track(ActionPrimitive):
             log.warning("%s: optional move skipped: %s", self.label, exc)
             return
         self.planned_nodes = path.nodes
-        self._follower = TrajectoryFollower(trajectory)
+        self._follower = follower
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         if self.skipped:

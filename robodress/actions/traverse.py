@@ -134,9 +134,8 @@ class _PlannedTraversal(ActionPrimitive):
         super().start(ctx, state)
         joints = np.array(ctx.rig.effector(self.effector).chain)
         keyframes = self.plan(ctx, state)
-        trajectory, path = plan_through(ctx, keyframes, joints)
+        self._follower, path = plan_through(ctx, keyframes, joints)
         self.planned_nodes = path.nodes
-        self._follower = TrajectoryFollower(trajectory)
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         if self._follower is None:

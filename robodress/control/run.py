@@ -159,7 +159,8 @@ def _print_verdict(task: tasks.Task, m: dict[str, Any], run_dir: Path, video: Pa
         f"  crossed the {task.success.feature}: {m['crossed']}   pierced: {m['pierced']}",
         f"  safety: {m['safety_violations']} speed violations "
         f"(max {m['max_speed_ratio']:.2f} of the limit), {m['safety_clips']} clipped ticks, "
-        f"min clearance {m['min_clearance_m'] * 1e3:.1f} mm",
+        f"min clearance {m['min_clearance_m'] * 1e3:.1f} mm "
+        f"(commanded {m['min_command_clearance_m'] * 1e3:.1f} mm)",
         f"  cloth: peak contact force {m['peak_contact_force_n']:.2f} N "
         f"({m['seconds_above_2n']:.2f} s above 2 N), peak stretch {m['peak_stretch_ratio']:.2f}",
         f"  time: {m['sim_seconds']:.1f} s simulated in {m['wall_seconds']:.1f} s",

@@ -145,6 +145,7 @@ class TrialMetrics:
     max_speed_ratio: float
     safety_clips: int
     min_clearance_m: float
+    min_command_clearance_m: float
     peak_contact_force_n: float
     seconds_above_2n: float
     peak_stretch_ratio: float
@@ -175,6 +176,7 @@ class TrialObserver:
         self.above_2n = 0.0
         self.peak_stretch = 1.0
         self.min_clearance = np.inf
+        self.min_command_clearance = np.inf
         self.crossed = False
         self.ever_pierced = False
 
@@ -191,6 +193,11 @@ class TrialObserver:
             )
             self.peak_stretch = max(self.peak_stretch, float(np.max(lengths / self.rest)))
             self.min_clearance = min(self.min_clearance, self._clearance(np.asarray(record["q"])))
+        # Every command, not every fifth: a pose the planner or the IK did not certify may
+        # last a tick or two (the hardware session's shadow refuses it beyond 2 mm).
+        self.min_command_clearance = min(
+            self.min_command_clearance, self._clearance(np.asarray(record["q_cmd"]))
+        )
         if record.get("info", {}).get("crossed"):
             self.crossed = True
         if record.get("info", {}).get("pierced"):
@@ -282,6 +289,7 @@ def final_metrics(
         max_speed_ratio=speeds.max_ratio,
         safety_clips=run.clips,
         min_clearance_m=float(observer.min_clearance),
+        min_command_clearance_m=float(observer.min_command_clearance),
         peak_contact_force_n=observer.peak_force,
         seconds_above_2n=observer.above_2n,
         peak_stretch_ratio=observer.peak_stretch,

@@ -11,6 +11,7 @@ from robodress.actions.track import Track
 from robodress.control.controller import Controller
 from robodress.control.ticklog import TickLog, read_ticklog
 from robodress.control.world import World
+from robodress.hal.base import CommandReport
 from robodress.hal.kinematic import KinematicBackend
 from robodress.model import MujocoKinematics
 
@@ -114,6 +115,59 @@ def test_a_blocked_joint_stops_the_run_and_the_rig_holds_where_it_is(rig):
     assert backend.commands[-1][elbow] == pytest.approx(rig.home[elbow] + 0.1)
     # Stopped as soon as the lag passed the bound (0.4 rad), not at the end of the move.
     assert result.ticks < 0.9 / (rig.v_max[elbow] * rig.control_dt)
+
+
+class WriteBlocked(KinematicBackend):
+    """An exact rig whose writes are refused for a few ticks (a Dynamixel stale read)."""
+
+    def __init__(self, rig, blocked: range) -> None:
+        super().__init__(rig)
+        self.blocked, self.n = blocked, 0
+
+    def send_positions(self, q_target):
+        self.n += 1
+        if self.n in self.blocked:  # what DynamixelBackend does when a write is blocked
+            q = self.filter.hold()
+            self._write_positions(q)
+            return CommandReport(q, q_target, np.abs(q - q_target) > 1e-12, True, ("blocked",))
+        return super().send_positions(q_target)
+
+
+def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Max-norm distance of each point to the joint-space polyline through ``vertices``."""
+    a, b = vertices[:-1], vertices[1:]
+    ab = b - a
+    t = np.einsum("pnd,nd->pn", points[:, None] - a[None], ab) / np.maximum(
+        np.einsum("nd,nd->n", ab, ab), 1e-300
+    )
+    foot = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]
+    return np.linalg.norm(points[:, None] - foot, axis=2).min(axis=1)
+
+
+def test_a_move_whose_commands_were_held_resumes_on_its_path_unclipped(rig):
+    elbow, shoulder = rig.joint_index("r_elbow"), rig.joint_index("r_shoulder_pitch")
+    backend = WriteBlocked(rig, blocked=range(20, 26))
+    backend.connect()
+    ctx = ActionContext(backend, rig, MujocoKinematics(rig), World(), np.random.default_rng(0))
+    goal = rig.home.copy()
+    goal[elbow] += 0.8
+    goal[shoulder] += 0.5
+    corner = rig.home.copy()
+    corner[elbow] += 0.8  # elbow first, then shoulder: a path with a corner to cut
+    track = Track("track", [corner, goal], np.array([shoulder, elbow]))
+    log = TickLog(None)
+    result = Controller(ctx, log).run([track])
+    assert result.completed
+    held = [r["held"] for r in log.records]
+    assert sum(held) == 6
+    # The only commands that differ from their target are the refused writes themselves.
+    assert all(r["held"] for r in log.records if r["clipped"])
+    assert track._follower.retimes >= 1
+    q = np.array([r["q_cmd"] for r in log.records])
+    vertices = np.array([rig.home, corner, goal])
+    # Every command lies on the planned path (the timing cuts corners by < 1 mrad).
+    assert distance_to_polyline(q, vertices).max() < 1e-3
+    np.testing.assert_allclose(q[-1], goal, atol=1e-9)
 
 
 def test_a_gripper_stopped_by_the_cloth_is_not_a_stall(rig):
