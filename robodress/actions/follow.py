@@ -16,11 +16,10 @@ from robodress.planning.timing import ChordCheck, Trajectory, time_parameterize
 
 # IK keyframes may touch (the IK's sphere gaps are active at 0 and come back at +-1e-11 m):
 # the planner accepts contact within this numerical slack, no penetration beyond it.
-# A move starts from the last command, and that may overlap by a little more: when an
-# action ends (alignment through the opening) the safety filter brakes within the
-# acceleration limits, which carries the command past the last IK answer (measured: 0.6 mm
-# into the other arm's sphere on sleeve seed 12). The planner leaves such a start along a
-# line on which the overlap never deepens.
+# A move starts from the last command. Alignment now stops dead on its last IK answer, but
+# it used to brake within the acceleration limits past it (measured: 0.6 mm into the other
+# arm's sphere on sleeve seed 12), and a start in contact stays allowed up to 2 mm: the
+# planner leaves such a start along a line on which the overlap never deepens.
 PLANNER_SETTINGS = PlannerSettings(margin=-1e-6, endpoint_tolerance=2e-3)
 SETTLE_TOLERANCE = 0.02  # [rad] measured vs. final sample before a move counts as done
 SETTLE_SECONDS = 1.0  # how long a move may take to settle after its last sample
