@@ -72,10 +72,18 @@ def _error_trial(args: tuple[str, int, bool]) -> dict:
                 "n_seen": int(seen.sum()),
                 "ms": estimate.timings["total"],
                 "points": estimate.n_points,
+                "stamp": float(frame.stamp),
             }
         )
 
-    metrics, _ = run_trial(task, path, variation, seed=seed, rig=rig, on_frame=on_frame)
+    metrics, log = run_trial(task, path, variation, seed=seed, rig=rig, on_frame=on_frame)
+    # Which action each frame fell in: the first tick at or after the frame's time.
+    ticks = [r for r in log.records if "action" in r]
+    stamps = np.array([r["t"] for r in ticks])
+    for f in frames:
+        if f["ok"] and len(stamps):
+            i = min(int(np.searchsorted(stamps, f["stamp"])), len(ticks) - 1)
+            f["action"] = ticks[i]["action"]
     return {
         "seed": seed,
         "n_vertices": variation.n_vertices or task.garment.n_vertices,
@@ -83,6 +91,22 @@ def _error_trial(args: tuple[str, int, bool]) -> dict:
         "failure": metrics.failure,
         "frames": frames,
     }
+
+
+def _errors_by_action(frames: list[dict]) -> dict[str, dict]:
+    """Mean errors [cm] per action label (in the order the actions first appear)."""
+    groups: dict[str, list[dict]] = {}
+    for f in frames:
+        groups.setdefault(f.get("action", "?"), []).append(f)
+    out = {}
+    for label, group in groups.items():
+        seen = [f["err_seen"] for f in group if f["err_seen"] is not None]
+        out[label] = {
+            "frames": len(group),
+            "seen_cm": 100 * statistics.fmean(seen) if seen else None,
+            "all_cm": 100 * statistics.fmean(f["err_all"] for f in group),
+        }
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -129,6 +153,12 @@ def main(argv: list[str] | None = None) -> int:
             f"{'dressed' if r['success'] else r['failure']}",
             flush=True,
         )
+    by_action = _errors_by_action(frames)
+    summary["by_action"] = by_action
+    print("\nper action (all runs):  frames  seen [cm]  all [cm]")
+    for label, row in by_action.items():
+        seen = "-" if row["seen_cm"] is None else f"{row['seen_cm']:.2f}"
+        print(f"  {label:<22} {row['frames']:6d}  {seen:>8}  {row['all_cm']:8.2f}")
     if not args.quick and args.trials > 0:
         sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
         from dressing_eval import _trial  # noqa: PLC0415
