@@ -13,6 +13,11 @@ grips:
 # facing the right arm; the left forearm stays clear of the space above it.
 hold: {arc_in_pad_plane: true}
 cloth_source: sim
+# With `cloth_source: camera`: the estimate's warm start slides the cloth with the moving
+# clamp (the drag pulls the sleeve up the arm, a slide depth cannot see). Measured over
+# seeds 0-3: seen-vertex error 3.45 cm against 3.96 cm without (drag frames 3.1 against
+# 5.0 cm); camera dressing 56/60 on seeds 0-19, 100-119, 200-219 either way.
+camera: {grip_follow: 1.0}
 start_pose: start
 poses:
   start:
