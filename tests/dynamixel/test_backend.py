@@ -150,8 +150,12 @@ def test_hardware_error_stops_every_servo_within_one_period(make, rig):
 
 def test_a_hardware_error_is_caught_in_its_cycle_even_when_every_state_read_is_lost(
         make, rig, tmp_path):
-    # 25 Hz: room in the tick for the fallback even when a loaded machine slows replies.
-    be, emu = make(variant(tmp_path, read_retries=0, control_rate_hz=25), slack_ms=3.0)
+    # 10 Hz (and a watchdog longer than the period): room in the tick for the whole
+    # fallback (pings, then the status read) even when a loaded machine slows the
+    # emulator's replies; at 25 Hz a CI run once ran out of tick before the last status
+    # read ("Hardware Error Status not read").
+    cfg = variant(tmp_path, read_retries=0, control_rate_hz=10, watchdog_ms=300)
+    be, emu = make(cfg, slack_ms=3.0)
     with be:
         q = be.read_state().q
         for _ in range(12):  # enough replies for the measured timeouts
