@@ -19,8 +19,10 @@ from robodress.planning.timing import ChordCheck, Trajectory, time_parameterize
 # A move starts from the last command. Alignment now stops dead on its last IK answer, but
 # it used to brake within the acceleration limits past it (measured: 0.6 mm into the other
 # arm's sphere on sleeve seed 12), and a start in contact stays allowed up to 2 mm: the
-# planner leaves such a start along a line on which the overlap never deepens.
-PLANNER_SETTINGS = PlannerSettings(margin=-1e-6, endpoint_tolerance=2e-3)
+# planner leaves such a start along a line on which the overlap never deepens. A goal gets
+# only the IK's numerical slack: the move would command it and hold it (a named pose
+# raised the dressed arm 1.07 mm into the clamp on camera-fed sleeve seed 10).
+PLANNER_SETTINGS = PlannerSettings(margin=-1e-6, endpoint_tolerance=2e-3, goal_tolerance=1e-6)
 SETTLE_TOLERANCE = 0.02  # [rad] measured vs. final sample before a move counts as done
 SETTLE_SECONDS = 1.0  # how long a move may take to settle after its last sample
 OFF_TRAJECTORY = 1e-6  # [rad] a command this far from its sample was held or clipped

@@ -42,6 +42,9 @@ class PlannerSettings:
         endpoint_tolerance: A start or goal may overlap by this much [m] (an IK keyframe on
             an active sphere constraint, re-checked by the IK to 1e-4 m); the path then
             first leaves the overlap along a short segment that never deepens it.
+        goal_tolerance: The goal's own overlap bound [m], when it should be stricter than
+            the start's (None: ``endpoint_tolerance``). A start in contact is where the rig
+            is; a goal in contact is a pose the move would command and then hold.
         joint_tolerance: A start or goal may lie this far outside a joint limit [rad].
     """
 
@@ -54,6 +57,7 @@ class PlannerSettings:
     margin: float = 0.0
     resolution: float = DEFAULT_RESOLUTION
     endpoint_tolerance: float = 1e-4
+    goal_tolerance: float | None = None
     joint_tolerance: float = 1e-6
 
 
@@ -189,7 +193,12 @@ def plan_path(
             f"the held joints alone are in collision ({checker.fixed_clearance:.2e} m)",
         )
     a = _endpoint(checker, q_start[joints], settings, rng, PlanStatus.START_INVALID, "start")
-    b = _endpoint(checker, q_goal[joints], settings, rng, PlanStatus.GOAL_INVALID, "goal")
+    goal_tolerance = (
+        settings.endpoint_tolerance if settings.goal_tolerance is None else settings.goal_tolerance
+    )
+    b = _endpoint(
+        checker, q_goal[joints], settings, rng, PlanStatus.GOAL_INVALID, "goal", goal_tolerance
+    )
     result = rrt_connect(
         a[-1],
         b[-1],
@@ -216,6 +225,7 @@ def _endpoint(
     rng: np.random.Generator,
     status: PlanStatus,
     what: str,
+    tolerance: float | None = None,
 ) -> np.ndarray:
     """The endpoint itself (shape (1, d)) or, when it overlaps within tolerance, [q, q_free].
 
@@ -227,7 +237,8 @@ def _endpoint(
     clear = float(checker.min_clearance(q[None])[0])
     if not inside:
         raise PlanningError(status.value, f"the {what} is outside the joint limits")
-    if clear < -settings.endpoint_tolerance:
+    tolerance = settings.endpoint_tolerance if tolerance is None else tolerance
+    if clear < -tolerance:
         raise PlanningError(status.value, f"the {what} is in collision ({clear:.2e} m)")
     if clear >= 0.0 and checker.in_limits(q[None])[0]:
         return q[None].copy()

@@ -184,6 +184,26 @@ def test_actions_leave_a_start_the_safety_filters_braking_carried_into_contact(r
     assert checker.is_valid(path.q[1:, j]).all()
 
 
+def test_actions_never_plan_to_a_goal_in_contact(rig, queries):
+    from robodress.actions.follow import PLANNER_SETTINGS
+
+    q = pick(queries, 6, "torso")
+    j = q["joints"]
+    checker, _ = make_checker(rig, q["q_start"], j)
+    line = dense(np.stack([q["q_start"][j], q["q_goal"][j]]), 1e-4)
+    clear = checker.min_clearance(line)
+    goal = q["q_start"].copy()
+    goal[j] = line[int(np.flatnonzero(clear < -1e-3)[0])]  # about 1 mm into contact
+    assert -2e-3 < checker.min_clearance(goal[j][None])[0] < -1e-4
+    # As a start it is left (the rig is there); as a goal it would be commanded and held.
+    plan_path(rig, goal, q["q_goal"], joints=j, rng=np.random.default_rng(0),
+              settings=PLANNER_SETTINGS)
+    with pytest.raises(PlanningError) as err:
+        plan_path(rig, q["q_start"], goal, joints=j, rng=np.random.default_rng(0),
+                  settings=PLANNER_SETTINGS)
+    assert err.value.status == PlanStatus.GOAL_INVALID
+
+
 def test_zero_length_query(rig):
     from robodress.planning import time_parameterize
     from robodress.safety import JointLimits
