@@ -104,9 +104,9 @@ class TrajectoryFollower:
     ) -> None:
         self.trajectory = trajectory
         self.chord_check = chord_check
-        self.watched = (
-            np.arange(trajectory.q.shape[1]) if watched is None else np.asarray(watched, int)
-        )
+        nq = trajectory.q.shape[1]
+        self.watched = np.arange(nq) if watched is None else np.asarray(watched, int)
+        self.unwatched = np.setdiff1d(np.arange(nq), self.watched)
         self.k = 0
         self.settle_ticks = 0
         self.retimes = 0
@@ -115,14 +115,14 @@ class TrajectoryFollower:
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         traj = self.trajectory
         if self.k > 0:
-            sent = traj.q[min(self.k, len(traj.q)) - 1]
+            sent = min(self.k, len(traj.q)) - 1  # index of the last sample sent
             last = ctx.last_command()
             w = self.watched
-            if np.max(np.abs(last[w] - sent[w]), initial=0.0) > OFF_TRAJECTORY:
+            if np.max(np.abs(last[w] - traj.q[sent, w]), initial=0.0) > OFF_TRAJECTORY:
                 if self.retimes_in_a_row * ctx.dt >= REFUSED_SECONDS:
                     reason = f"the rig refused or changed its commands for {REFUSED_SECONDS:g} s"
                     return StepResult(None, Status.FAILED, "blocked", reason, stop=True)
-                return self._retime(ctx, last)
+                return self._retime(ctx, last, sent)
             self.retimes_in_a_row = 0
         k = min(self.k, len(traj.q) - 1)
         target = traj.q[k]
@@ -137,16 +137,13 @@ class TrajectoryFollower:
             return StepResult(target, Status.DONE, info=info)
         return StepResult(target, info=info)
 
-    def _retime(self, ctx: ActionContext, last: np.ndarray) -> StepResult:
+    def _retime(self, ctx: ActionContext, last: np.ndarray, sent: int) -> StepResult:
         """Hold at ``last`` (velocity zero) and time the path's rest from there."""
-        traj = self.trajectory
-        sent = min(self.k, len(traj.q)) - 1
-        w = self.watched
+        traj, w = self.trajectory, self.watched
         # The sample nearest the real command, among those sent: the path goes on after it.
         j = int(np.argmin(np.max(np.abs(traj.q[: sent + 1, w] - last[w]), axis=1)))
         rest = np.vstack([last[None], traj.q[j + 1 :]])
-        unwatched = np.setdiff1d(np.arange(len(last)), w)
-        rest[:, unwatched] = last[unwatched]  # the backend drives those (a gripper)
+        rest[:, self.unwatched] = last[self.unwatched]  # the backend drives those (a gripper)
         self.trajectory = time_parameterize(
             rest, ctx.backend.limits, ctx.dt, chord_check=self.chord_check
         )

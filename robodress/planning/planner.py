@@ -192,12 +192,13 @@ def plan_path(
             PlanStatus.START_INVALID.value,
             f"the held joints alone are in collision ({checker.fixed_clearance:.2e} m)",
         )
-    a = _endpoint(checker, q_start[joints], settings, rng, PlanStatus.START_INVALID, "start")
-    goal_tolerance = (
-        settings.endpoint_tolerance if settings.goal_tolerance is None else settings.goal_tolerance
+    start_tolerance = settings.endpoint_tolerance
+    goal_tolerance = start_tolerance if settings.goal_tolerance is None else settings.goal_tolerance
+    a = _endpoint(
+        checker, q_start[joints], settings, start_tolerance, rng, PlanStatus.START_INVALID, "start"
     )
     b = _endpoint(
-        checker, q_goal[joints], settings, rng, PlanStatus.GOAL_INVALID, "goal", goal_tolerance
+        checker, q_goal[joints], settings, goal_tolerance, rng, PlanStatus.GOAL_INVALID, "goal"
     )
     result = rrt_connect(
         a[-1],
@@ -222,12 +223,14 @@ def _endpoint(
     checker: SphereChecker,
     q: np.ndarray,
     settings: PlannerSettings,
+    tolerance: float,
     rng: np.random.Generator,
     status: PlanStatus,
     what: str,
-    tolerance: float | None = None,
 ) -> np.ndarray:
     """The endpoint itself (shape (1, d)) or, when it overlaps within tolerance, [q, q_free].
+
+    ``tolerance`` [m] is the deepest overlap accepted (the start's or the goal's).
 
     q_free is a nearby valid configuration reached along a segment on which the overlap
     never gets deeper than at ``q`` and the limits hold within ``joint_tolerance``.
@@ -237,7 +240,6 @@ def _endpoint(
     clear = float(checker.min_clearance(q[None])[0])
     if not inside:
         raise PlanningError(status.value, f"the {what} is outside the joint limits")
-    tolerance = settings.endpoint_tolerance if tolerance is None else tolerance
     if clear < -tolerance:
         raise PlanningError(status.value, f"the {what} is in collision ({clear:.2e} m)")
     if clear >= 0.0 and checker.in_limits(q[None])[0]:

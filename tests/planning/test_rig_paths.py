@@ -162,16 +162,22 @@ def test_start_overlapping_within_tolerance_leaves_without_going_deeper(rig, que
     assert err.value.status == PlanStatus.START_INVALID
 
 
-def test_actions_leave_a_start_the_safety_filters_braking_carried_into_contact(rig, queries):
-    from robodress.actions.follow import PLANNER_SETTINGS
-
+def about_1mm_into_contact(rig, queries):
+    """(query, its joints, their checker, the first pose on its straight line 1 mm deep)."""
     q = pick(queries, 6, "torso")
     j = q["joints"]
     checker, _ = make_checker(rig, q["q_start"], j)
     line = dense(np.stack([q["q_start"][j], q["q_goal"][j]]), 1e-4)
     clear = checker.min_clearance(line)
-    start = q["q_start"].copy()
-    start[j] = line[int(np.flatnonzero(clear < -1e-3)[0])]  # about 1 mm into contact
+    pose = q["q_start"].copy()
+    pose[j] = line[int(np.flatnonzero(clear < -1e-3)[0])]
+    return q, j, checker, pose
+
+
+def test_actions_leave_a_start_the_safety_filters_braking_carried_into_contact(rig, queries):
+    from robodress.actions.follow import PLANNER_SETTINGS
+
+    q, j, checker, start = about_1mm_into_contact(rig, queries)
     depth = checker.min_clearance(start[j][None])[0]
     assert -2e-3 < depth < -1e-4  # beyond the IK keyframes' tolerance
     with pytest.raises(PlanningError):
@@ -187,13 +193,7 @@ def test_actions_leave_a_start_the_safety_filters_braking_carried_into_contact(r
 def test_actions_never_plan_to_a_goal_in_contact(rig, queries):
     from robodress.actions.follow import PLANNER_SETTINGS
 
-    q = pick(queries, 6, "torso")
-    j = q["joints"]
-    checker, _ = make_checker(rig, q["q_start"], j)
-    line = dense(np.stack([q["q_start"][j], q["q_goal"][j]]), 1e-4)
-    clear = checker.min_clearance(line)
-    goal = q["q_start"].copy()
-    goal[j] = line[int(np.flatnonzero(clear < -1e-3)[0])]  # about 1 mm into contact
+    q, j, checker, goal = about_1mm_into_contact(rig, queries)
     assert -2e-3 < checker.min_clearance(goal[j][None])[0] < -1e-4
     # As a start it is left (the rig is there); as a goal it would be commanded and held.
     plan_path(rig, goal, q["q_goal"], joints=j, rng=np.random.default_rng(0),
