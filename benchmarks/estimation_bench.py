@@ -71,6 +71,7 @@ def _error_trial(args: tuple[str, int, bool]) -> dict:
                 "p90": float(np.percentile(err, 90)),
                 "n_seen": int(seen.sum()),
                 "ms": estimate.timings["total"],
+                "prior_ms": estimate.timings.get("prior", 0.0),
                 "points": estimate.n_points,
                 "stamp": float(frame.stamp),
             }
@@ -142,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
         "p90_err_all_cm": 100 * statistics.median(f["p90"] for f in frames),
         "frame_ms_median": statistics.median(f["ms"] for f in frames),
         "frame_ms_p95": sorted(f["ms"] for f in frames)[int(0.95 * (len(frames) - 1))],
+        "prior_ms_median": statistics.median(f["prior_ms"] for f in frames),
+        "frame_with_prior_ms_median": statistics.median(f["ms"] + f["prior_ms"] for f in frames),
         "median_cloth_points": statistics.median(f["points"] for f in frames),
     }
     for r in runs:

@@ -21,8 +21,9 @@ a seed); its stamp is the simulation time.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Self
 
 import numpy as np
@@ -30,12 +31,15 @@ import numpy as np
 from robodress.hal.base import ClothObservation
 from robodress.model import MujocoKinematics
 from robodress.perception.camera import CameraSource, DepthFrame
+from robodress.perception.cloth_prior import ClothPrior
 from robodress.perception.estimator import ClothEstimator, Estimate
 
 log = logging.getLogger(__name__)
 
 #: (effector, feature) -> gripped template vertex ids, shape (k,).
 GripVertices = Callable[[str, str], np.ndarray]
+#: [s] The physics prior's step: twice the twin's, still clear of tunnelling (4 ms).
+PRIOR_TIMESTEP = 0.004
 #: Called with every frame and its estimate (benchmarks, recorders).
 FrameHook = Callable[[DepthFrame, Estimate], None]
 
@@ -48,16 +52,22 @@ class FeedStats:
         frames: Frames read.
         rejected: Frames the estimator refused.
         frame_ms: Time from the raw frame to the estimate, per accepted frame [ms].
+        prior_ms: Time the physics prior took per accepted frame (its steps since the
+            last frame and its correction) [ms]; empty without a prior.
     """
 
     frames: int = 0
     rejected: int = 0
     frame_ms: list[float] = field(default_factory=list)
+    prior_ms: list[float] = field(default_factory=list)
 
     def to_json(self) -> dict:
         """Counts and the median frame time [ms]."""
         ms = float(np.median(self.frame_ms)) if self.frame_ms else None
-        return {"frames": self.frames, "rejected": self.rejected, "frame_ms_median": ms}
+        out = {"frames": self.frames, "rejected": self.rejected, "frame_ms_median": ms}
+        if self.prior_ms:
+            out["prior_ms_median"] = float(np.median(self.prior_ms))
+        return out
 
 
 class CameraClothFeed:
@@ -72,6 +82,10 @@ class CameraClothFeed:
         period: Camera period [s] (e.g. 1 / 30).
         tick: Control period [s]; estimates older than ``period + tick`` are stale.
         on_frame: Optional hook called with every frame and its estimate.
+        prior: Optional physics prior (:class:`~robodress.perception.cloth_prior.ClothPrior`)
+            stepped with the joint state; its motion is the fit's warm start and each
+            fit corrects it by ``prior_gain``.
+        prior_gain: Share of the gap between the prior and each fit closed, in [0, 1].
     """
 
     def __init__(
@@ -84,6 +98,8 @@ class CameraClothFeed:
         period: float,
         tick: float,
         on_frame: FrameHook | None = None,
+        prior: ClothPrior | None = None,
+        prior_gain: float = 1.0,
     ) -> None:
         if not period > 0 or not tick > 0:
             raise ValueError(f"camera period and tick must be > 0, got {period}, {tick}")
@@ -95,6 +111,9 @@ class CameraClothFeed:
         self.period = float(period)
         self.max_age = float(period) + float(tick)
         self.on_frame = on_frame
+        self.prior = prior
+        self.prior_gain = float(prior_gain)
+        self._prior_s = 0.0  # prior time since the last frame [s]
         self.stats = FeedStats()
         self.last: Estimate | None = None
         self._now = estimator.stamp
@@ -112,6 +131,8 @@ class CameraClothFeed:
         kin: MujocoKinematics,
         body_capsules: list[tuple[np.ndarray, np.ndarray, float]],
         tick: float,
+        q: np.ndarray | None = None,
+        nominal: Mapping[str, float] | None = None,
         **kwargs: Any,
     ) -> Self:
         """A feed whose estimator starts from a twin scene's garment (its initial pose).
@@ -121,16 +142,30 @@ class CameraClothFeed:
             scene: The task's :class:`~robodress.hal.sim.SimScene` (garment and grips).
             start_vertices: The settled garment's vertices [m], shape (n, 3).
             stamp: Time those vertices describe, on the camera's clock [s].
-            spec: The task's :class:`~robodress.control.tasks.CameraSpec` (fps, stride).
+            spec: The task's :class:`~robodress.control.tasks.CameraSpec` (fps, stride,
+                the estimator's options, the physics prior).
             kin: Numeric FK of the rig.
             body_capsules: Static body parts (p0, p1, radius) [m].
             tick: Control period [s].
+            q: Joint positions at ``stamp`` [rad]; needed when ``spec`` asks for a prior.
+            nominal: Garment parameters of the prior's scene that differ from
+                ``scene``'s (e.g. the task's friction where the twin varied it).
             **kwargs: Passed to the constructor (``on_frame``, ``clock``).
+
+        Raises:
+            ValueError: ``spec`` asks for a physics prior and ``q`` is missing.
         """
         from robodress.perception.estimator import EstimatorSettings  # noqa: PLC0415
 
         settings = EstimatorSettings(stride=spec.stride, grip_follow=spec.grip_follow)
         estimator = ClothEstimator(scene.garment, start_vertices, settings, stamp=stamp)
+        prior = None
+        if spec.prior_vertices:
+            if q is None:
+                raise ValueError("a physics prior needs the joint positions at the start (q)")
+            prior = scene_prior(
+                scene, start_vertices, q, stamp, spec.prior_vertices, nominal or {}
+            )
         return cls(
             camera,
             estimator,
@@ -139,6 +174,8 @@ class CameraClothFeed:
             lambda effector, feature: scene.grip(effector, feature).vertices,
             1.0 / spec.fps,
             tick,
+            prior=prior,
+            prior_gain=spec.prior_gain,
             **kwargs,
         )
 
@@ -155,6 +192,7 @@ class CameraClothFeed:
         """
         self._now = float(now)
         self._follow_grips(q, gripped)
+        self._advance_prior(now, q)
         if now + 1e-9 < self._next:
             return None
         while self._next <= now + 1e-9:
@@ -179,13 +217,33 @@ class CameraClothFeed:
         occluders = [(p0, p1, r) for _, p0, p1, r in self.kin.capsules_world(q)]
         occluders += self.body_capsules
         poses = {eff: self._pose(q, eff) for eff in self.estimator.gripping}
-        estimate = self.estimator.update(frame, occluders, poses)
+        motion = None
+        if self.prior is not None:
+            self._advance_prior(frame.stamp, q)
+            motion = self.prior.motion()
+        estimate = self.estimator.update(frame, occluders, poses, motion)
         self.stats.frames += 1
         if estimate.ok:
             self.stats.frame_ms.append(estimate.timings["total"])
+            if self.prior is not None:
+                t0 = time.perf_counter()
+                self.prior.correct(estimate.vertices, self.prior_gain)
+                prior_ms = (self._prior_s + time.perf_counter() - t0) * 1e3
+                self._prior_s = 0.0
+                self.stats.prior_ms.append(prior_ms)
+                estimate = replace(estimate, timings={**estimate.timings, "prior": prior_ms})
         else:
             self.stats.rejected += 1
         return estimate
+
+    def _advance_prior(self, stamp: float, q: np.ndarray) -> None:
+        """Step the physics prior (if any) to ``stamp`` with the robot at ``q``."""
+        if self.prior is None:
+            return
+        t0 = time.perf_counter()
+        poses = {eff: self._pose(q, eff) for eff in self.prior.gripping}
+        self.prior.advance(stamp, q, poses)
+        self._prior_s += time.perf_counter() - t0
 
     def _pose(self, q: np.ndarray, effector: str) -> np.ndarray:
         fk = self.kin.site_pose(q, effector)
@@ -196,6 +254,8 @@ class CameraClothFeed:
     def _follow_grips(self, q: np.ndarray, gripped: Mapping[str, str]) -> None:
         for eff in [e for e in self._held if e not in gripped]:
             self.estimator.release(eff)
+            if self.prior is not None:
+                self.prior.release(eff)
             del self._held[eff]
             log.info("camera feed: %s released", eff)
         for eff, feature in gripped.items():
@@ -203,6 +263,8 @@ class CameraClothFeed:
                 continue
             ids = np.asarray(self.grip_vertices(eff, feature), dtype=np.int64)
             self.estimator.grip(eff, ids, self._pose(q, eff))
+            if self.prior is not None:
+                self.prior.grip(eff, ids, self._pose(q, eff))
             self._held[eff] = feature
             log.info("camera feed: %s holds %s (%d vertices)", eff, feature, len(ids))
 
@@ -225,7 +287,6 @@ class ThreadedCameraClothFeed(CameraClothFeed):
 
     def __init__(self, *args: Any, clock: Callable[[], float] | None = None, **kwargs: Any) -> None:
         import threading  # noqa: PLC0415
-        import time  # noqa: PLC0415
 
         super().__init__(*args, **kwargs)
         self._lock = threading.Lock()
@@ -319,6 +380,7 @@ def twin_cloth_feed(
     body_capsules: list[tuple[np.ndarray, np.ndarray, float]],
     rng: np.random.Generator,
     on_frame: Callable[[DepthFrame, Estimate, object], None] | None = None,
+    nominal: Mapping[str, float] | None = None,
 ) -> CameraClothFeed:
     """The feed of the twin's depth camera (with OAK-like noise unless switched off).
 
@@ -326,6 +388,11 @@ def twin_cloth_feed(
     grips the scene was built with; after that it sees only depth frames.
     ``on_frame(frame, estimate, backend)`` gets the twin too, so a benchmark can compare
     the estimate with the ground truth at the frame's time.
+
+    With ``prior_vertices`` set, the feed steps a physics prior: a coarse flex of the
+    garment in its own copy of the scene, with the garment's ``nominal`` parameters
+    (e.g. ``{"friction": 0.5, "edge_solref": 0.01}``, the task's, not the twin's varied
+    ones) and a 4 ms step.
     """
     from robodress.perception.noise import NoisyCamera, OakNoise  # noqa: PLC0415
 
@@ -343,5 +410,38 @@ def twin_cloth_feed(
         kin,
         body_capsules,
         backend.control_dt,
+        q=backend.read_state().q,
+        nominal=nominal,
         on_frame=hook,
     )
+
+
+def scene_prior(
+    scene: Any,
+    start_vertices: np.ndarray,
+    q: np.ndarray,
+    stamp: float,
+    n_vertices: int,
+    nominal: Mapping[str, float],
+    timestep: float = PRIOR_TIMESTEP,
+) -> ClothPrior:
+    """A physics prior for a twin scene's garment, starting from ``start_vertices``.
+
+    Args:
+        scene: The task's :class:`~robodress.hal.sim.SimScene`; the prior is its copy at
+            ``n_vertices``, with ``nominal`` parameters and a ``timestep`` step.
+        start_vertices: The garment's vertices at ``stamp`` [m], template order.
+        q: Joint positions at ``stamp`` [rad].
+        stamp: Time on the camera's clock [s].
+        n_vertices: The prior's resolution.
+        nominal: Scene parameters to override (``friction``, ``edge_solref``, ...).
+        timestep: The prior's physics step [s].
+    """
+    from robodress.hal.sim import build_scene  # noqa: PLC0415
+
+    params = scene.params.replace(
+        n_vertices=int(n_vertices), timestep=timestep, settle_time=0.0, cache=False, **nominal
+    )
+    coarse = build_scene(params, rig=scene.rig)
+    garment = scene.garment
+    return ClothPrior(coarse, garment.vertices, garment.faces, start_vertices, q, stamp)

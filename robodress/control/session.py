@@ -440,8 +440,11 @@ def run_trial(
         with backend:
             feed = None
             if task.cloth_source == "camera":
+                # The prior knows the task's cloth, not the trial's varied one.
+                g = task.garment
+                nominal = {"friction": g.friction, "edge_solref": g.edge_solref}
                 feed = twin_cloth_feed(
-                    task.camera, backend, kin, world.body_capsules, rng, on_frame
+                    task.camera, backend, kin, world.body_capsules, rng, on_frame, nominal
                 )
             ctx = ActionContext(backend, rig, kin, world, rng, cloth=feed)
             observer = TrialObserver(backend, rig, kin, world)

@@ -179,6 +179,22 @@ class CameraSpec(_Strict):
         description="[m] the estimate's warm start slides the cloth with a moving grip over "
         "this rest distance from the gripped vertices (0: off; see EstimatorSettings)",
     )
+    prior_vertices: int = Field(
+        0,
+        ge=0,
+        le=2000,
+        description="vertices of the physics prior, a coarse flex of the garment moved by the "
+        "joint state whose motion starts each fit (0: off; see perception.cloth_prior)",
+    )
+    prior_gain: float = Field(
+        1.0, ge=0.0, le=1.0, description="share of the gap between the prior and each fit closed"
+    )
+
+    @model_validator(mode="after")
+    def _prior_is_big_enough(self) -> CameraSpec:
+        if 0 < self.prior_vertices < 30:
+            raise ValueError(f"prior_vertices must be 0 (off) or >= 30, got {self.prior_vertices}")
+        return self
 
 
 class Task(_Strict):

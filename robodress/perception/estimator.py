@@ -242,6 +242,7 @@ class ClothEstimator:
         frame: DepthFrame,
         occluders: Sequence[Capsule],
         body_poses: Mapping[str, np.ndarray],
+        motion: np.ndarray | None = None,
     ) -> Estimate:
         """Fit the garment to one frame.
 
@@ -249,6 +250,9 @@ class ClothEstimator:
             frame: The depth frame.
             occluders: Robot and body capsules (p0, p1, radius) at the frame's time [m].
             body_poses: Pose (4, 4) of each gripping effector's body at the frame's time.
+            motion: The cloth's predicted motion since the last accepted frame [m],
+                shape (n, 3) (e.g. :meth:`~robodress.perception.cloth_prior.ClothPrior.motion`);
+                it replaces ``grip_follow``'s in the warm start.
 
         Returns:
             The estimate; ``ok`` False (and the held estimate) for a rejected frame.
@@ -298,8 +302,11 @@ class ClothEstimator:
         empty = empty_pixels(depth, max(1, -(-s.hole_px // s.stride)))
         view = CameraView(_strided_K(frame.K, s.stride), frame.T_world_camera, depth, cloth, empty)
         limbs = occluders if s.push_out else ()
+        carried = self._grip_motion(body_poses)
+        if motion is not None:
+            carried = np.asarray(motion, dtype=float).reshape(self.vertices.shape)
         fit = self.registration.fit(
-            self._predict(frame.stamp) + self._grip_motion(body_poses), cloud, view, pins, limbs
+            self._predict(frame.stamp) + carried, cloud, view, pins, limbs
         )
         t3 = time.perf_counter()
         dt = frame.stamp - self.stamp

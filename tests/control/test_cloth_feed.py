@@ -130,3 +130,51 @@ def test_threaded_feed_publishes_fresh_estimates_and_goes_stale_when_the_camera_
         with pytest.raises(StaleEstimateError, match="unplugged"):
             feed()
     assert replay.closed
+
+
+def test_the_task_cameras_physics_prior_follows_the_twin_and_is_timed(rig, scene):
+    """With ``prior_vertices`` the feed steps a coarse flex with the robot; its motion
+    starts each fit and the fit corrects it, and the frame's timings say what it cost."""
+    backend = SimBackend(scene)
+    with backend:
+        spec = CameraSpec(fps=25.0, noise=False, prior_vertices=120, prior_gain=0.3)
+        feed = twin_cloth_feed(spec, backend, MujocoKinematics(rig), [], np.random.default_rng(0))
+        assert feed.prior is not None and feed.prior_gain == 0.3
+        assert len(feed.prior.vertices()) < scene.garment.n_vertices
+        estimates = []
+        for _ in range(10):
+            backend.send_positions(backend.read_state().q)
+            backend.wait_for_tick()
+            state = backend.read_state()
+            estimate = feed.tick(state.stamp, state.q, backend.gripped)
+            if estimate is not None:
+                estimates.append(estimate)
+        assert feed.prior.gripping == ["l_clamp"]
+        assert abs(feed.prior.stamp - state.stamp) <= feed.prior.dt + 1e-9
+        assert all("prior" in e.timings and e.timings["prior"] > 0 for e in estimates)
+        assert len(feed.stats.prior_ms) == len(estimates)
+        assert "prior_ms_median" in feed.stats.to_json()
+        truth = backend.cloth_observation().vertices
+        assert np.median(np.linalg.norm(feed().vertices - truth, axis=1)) < 0.03
+        feed.tick(state.stamp + 0.002, state.q, {})
+        assert feed.prior.gripping == []
+
+
+def test_a_prior_without_the_start_joint_state_is_refused(rig, scene):
+    from robodress.control.cloth_feed import CameraClothFeed
+
+    backend = SimBackend(scene)
+    with backend:
+        start = backend.cloth_observation()
+        spec = CameraSpec(noise=False, prior_vertices=120)
+        with pytest.raises(ValueError, match="joint positions"):
+            CameraClothFeed.for_scene(
+                backend.depth_camera(mode="cpu"),
+                scene,
+                start.vertices,
+                start.stamp,
+                spec,
+                MujocoKinematics(rig),
+                [],
+                backend.control_dt,
+            )

@@ -56,6 +56,8 @@ def test_every_shipped_task_loads():
         ),
         (("scene: sleeve", "scene: kitchen"), "scene"),
         (("poses: [above]", "poses: [below]"), "actions[1]"),
+        (("scene: sleeve", "scene: sleeve\ncamera: {prior_gain: 2}"), "camera.prior_gain"),
+        (("scene: sleeve", "scene: sleeve\ncamera: {prior_vertices: 10}"), "camera"),
     ],
 )
 def test_validation_errors_name_the_file_and_field(tmp_path, edit, field):

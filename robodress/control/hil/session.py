@@ -325,6 +325,7 @@ def _run_with_camera(
         ctx.kin,
         ctx.world.body_capsules,
         backend.control_dt,
+        q=np.asarray(backend.read_state().q),
     )
     ctx.cloth = feed
     ticklog.offset = recorder.offset = first.ticks
