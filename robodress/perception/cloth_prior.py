@@ -79,7 +79,7 @@ PIN_MASS = 1e3  # [kg] a pinned vertex's mass: the cloth cannot move it within a
 class _Pin:
     vertex_ids: np.ndarray  # coarse vertex ids, (k,)
     local: np.ndarray  # offsets in the gripper's frame, (k, 3)
-    pose: np.ndarray  # the gripper's pose at the last step, (4, 4)
+    points: np.ndarray  # the pinned vertices' world positions at the prior's time, (k, 3)
 
 
 class ClothPrior:
@@ -123,12 +123,14 @@ class ClothPrior:
         self._qadr = scene.vertex_qadr
         self._dofs = scene.vertex_dofs
         self.nq = scene.rig.nq
+        self.n_template = len(self._template_rest)
         self.dt = float(self.model.opt.timestep)
-        self._q = np.asarray(q, dtype=float).copy()
+        self._q = _joint_vector(q, self.nq)
         self.stamp = float(stamp)
         self._pins: dict[str, _Pin] = {}
         self._set_robot(self._q, np.zeros(self.nq))
-        self._set_vertices(self.from_template @ np.asarray(template_vertices, dtype=float))
+        start = _template_positions(template_vertices, self.n_template)
+        self._set_vertices(self.from_template @ start)
         self.data.qvel[self._dofs.reshape(-1)] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._mark = self.vertices()
@@ -157,8 +159,9 @@ class ClothPrior:
         _, near = cKDTree(self._coarse_rest).query(self._template_rest[ids])
         coarse = np.unique(near)
         T = np.asarray(T_world_body, dtype=float)
-        local = (self.vertices()[coarse] - T[:3, 3]) @ T[:3, :3]
-        self._pins[effector] = _Pin(coarse, local, T.copy())
+        points = self.vertices()[coarse]
+        local = (points - T[:3, 3]) @ T[:3, :3]
+        self._pins[effector] = _Pin(coarse, local, points)
         self._set_pinned_mass()
 
     @property
@@ -193,40 +196,47 @@ class ClothPrior:
     def advance(self, stamp: float, q: np.ndarray, poses: Mapping[str, np.ndarray]) -> None:
         """Step the coarse garment to ``stamp``, the robot moving linearly to ``q``.
 
+        Whole steps only: the prior stops at the last step before ``stamp`` and the
+        next call goes on from there.
+
         Args:
             stamp: Time to reach [s] (no-op unless it is at least one step ahead).
             q: Joint positions at ``stamp`` [rad], shape (nq,).
-            poses: Pose (4, 4) of every gripping effector's body at ``stamp``.
+            poses: Pose (4, 4) at ``stamp`` of every gripping effector, in the frame
+                its grip was taken in.
 
         Raises:
             UnknownNameError: A gripping effector has no pose.
+            ValueError: ``q`` is not a finite (nq,) vector.
         """
         span = float(stamp) - self.stamp
         steps = int(np.floor(span / self.dt + 1e-6))
-        q = np.asarray(q, dtype=float)
+        q = _joint_vector(q, self.nq)
         for eff in self._pins:
             if eff not in poses:
                 raise UnknownNameError("body pose", eff, list(poses))
         if steps < 1:
             return
         q0, dq = self._q, (q - self._q) / span
-        starts = {eff: pin.pose for eff, pin in self._pins.items()}
+        ends = {}
+        for eff, pin in self._pins.items():
+            T1 = np.asarray(poses[eff], dtype=float)
+            ends[eff] = pin.local @ T1[:3, :3].T + T1[:3, 3]
         for k in range(1, steps + 1):
             s = k * self.dt / span
             self._set_robot(q0 + s * (q - q0), dq)
             for eff, pin in self._pins.items():
-                T0, T1 = starts[eff], np.asarray(poses[eff], dtype=float)
-                p0 = pin.local @ T0[:3, :3].T + T0[:3, 3]
-                p1 = pin.local @ T1[:3, :3].T + T1[:3, 3]
+                p0, p1 = pin.points, ends[eff]
                 self.data.qpos[self._qadr[pin.vertex_ids]] = (
                     p0 + s * (p1 - p0) - self._base[pin.vertex_ids]
                 )
                 self.data.qvel[self._dofs[pin.vertex_ids]] = (p1 - p0) / span
             mujoco.mj_step(self.model, self.data)
+        reached = steps * self.dt / span  # the rest of the span waits for the next call
         self.stamp += steps * self.dt
-        self._q = q0 + (steps * self.dt / span) * (q - q0)
+        self._q = q0 + reached * (q - q0)
         for eff, pin in self._pins.items():
-            pin.pose = np.asarray(poses[eff], dtype=float).copy()
+            pin.points = pin.points + reached * (ends[eff] - pin.points)
 
     # --- coupling with the estimate ------------------------------------------------------
     def motion(self) -> np.ndarray:
@@ -240,8 +250,10 @@ class ClothPrior:
             template_vertices: The fitted mesh [m], shape (n, 3), template order.
             gain: Share of the gap closed, in [0, 1] (velocities shrink by as much).
         """
+        if not 0.0 <= gain <= 1.0:
+            raise ValueError(f"prior gain must be in [0, 1], got {gain}")
         x = self.vertices()
-        target = self.from_template @ np.asarray(template_vertices, dtype=float)
+        target = self.from_template @ _template_positions(template_vertices, self.n_template)
         free = np.ones(len(x), dtype=bool)
         for pin in self._pins.values():
             free[pin.vertex_ids] = False
@@ -251,3 +263,19 @@ class ClothPrior:
         self.data.qvel[self._dofs] *= (1.0 - g)[:, None]
         mujoco.mj_forward(self.model, self.data)
         self._mark = self.vertices()
+
+
+def _joint_vector(q: np.ndarray, nq: int) -> np.ndarray:
+    """``q`` as a finite (nq,) float vector, or a ValueError saying what it is."""
+    out = np.array(q, dtype=float).reshape(-1)
+    if out.shape != (nq,) or not np.all(np.isfinite(out)):
+        raise ValueError(f"joint positions must be {nq} finite values, got shape {out.shape}")
+    return out
+
+
+def _template_positions(vertices: np.ndarray, n: int) -> np.ndarray:
+    """``vertices`` as finite (n, 3) positions, or a ValueError saying what they are."""
+    out = np.asarray(vertices, dtype=float)
+    if out.shape != (n, 3) or not np.all(np.isfinite(out)):
+        raise ValueError(f"template positions must be finite ({n}, 3), got shape {out.shape}")
+    return out

@@ -110,3 +110,14 @@ def test_the_estimator_starts_its_fit_from_the_given_motion(sleeve, camera):
             last = truth
         errors[given] = np.linalg.norm(out.vertices[far] - truth[far], axis=1).mean()
     assert errors[True] < 0.5 * errors[False], errors
+
+
+def test_bad_inputs_are_refused_with_what_was_wrong(prior, sleeve):
+    with pytest.raises(ValueError, match="joint positions must be"):
+        prior.advance(0.1, np.zeros(3), {})
+    with pytest.raises(ValueError, match="finite"):
+        prior.advance(0.1, np.full(prior.nq, np.nan), {})
+    with pytest.raises(ValueError, match="gain"):
+        prior.correct(sleeve.vertices, gain=2.0)
+    with pytest.raises(ValueError, match=r"\(500, 3\)"):
+        prior.correct(sleeve.vertices[:10])
