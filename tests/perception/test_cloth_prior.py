@@ -119,5 +119,5 @@ def test_bad_inputs_are_refused_with_what_was_wrong(prior, sleeve):
         prior.advance(0.1, np.full(prior.nq, np.nan), {})
     with pytest.raises(ValueError, match="gain"):
         prior.correct(sleeve.vertices, gain=2.0)
-    with pytest.raises(ValueError, match=r"\(500, 3\)"):
+    with pytest.raises(ValueError, match="template positions"):
         prior.correct(sleeve.vertices[:10])
