@@ -5,8 +5,10 @@ the estimate of the OAK-like noisy depth camera) and, at every camera frame, com
 the estimated mesh with the flex's ground truth at the frame's time: the mean error on
 the vertices the camera sees (by a noiseless render of the same frame, not by the
 estimator's confidence), over all vertices, and its 90th percentile; and the time from
-the raw frame to the mesh (point cloud, segmentation, registration). Then the success
-rates of ``dressing_eval``-style trials with the camera and with ground truth.
+the raw frame to the mesh (point cloud, segmentation, registration), and with a task's
+physics prior (``camera: {prior_vertices: N}``) its time per frame too (its steps since
+the last frame and its correction). Then the success rates of ``dressing_eval``-style
+trials with the camera and with ground truth.
 
     python benchmarks/estimation_bench.py --json            # full (about 45 min)
     python benchmarks/estimation_bench.py --quick --json    # approach + align, one trial
@@ -186,6 +188,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{summary['mean_err_all_cm']:.2f} cm (p90 {summary['p90_err_all_cm']:.2f} cm) over "
         f"{len(frames)} frames; {summary['frame_ms_median']:.1f} ms per frame (median)"
     )
+    if summary["prior_ms_median"] > 0:
+        print(
+            f"physics prior: {summary['prior_ms_median']:.1f} ms per frame (median), "
+            f"{summary['frame_with_prior_ms_median']:.1f} ms with the fit"
+        )
     if args.json:
         print(json.dumps(summary))
     return 0
