@@ -177,7 +177,8 @@ class CameraSpec(_Strict):
         ge=0.0,
         le=2.0,
         description="[m] the estimate's warm start slides the cloth with a moving grip over "
-        "this rest distance from the gripped vertices (0: off; see EstimatorSettings)",
+        "this rest distance from the gripped vertices (0: off; see EstimatorSettings); "
+        "a physics prior's motion replaces it",
     )
     prior_vertices: int = Field(
         0,

@@ -13,11 +13,13 @@ grips:
 # facing the right arm; the left forearm stays clear of the space above it.
 hold: {arc_in_pad_plane: true}
 cloth_source: sim
-# With `cloth_source: camera`: the estimate's warm start slides the cloth with the moving
-# clamp (the drag pulls the sleeve up the arm, a slide depth cannot see). Measured over
-# seeds 0-3: seen-vertex error 3.45 cm against 3.96 cm without (drag frames 3.1 against
-# 5.0 cm); camera dressing 56/60 on seeds 0-19, 100-119, 200-219 either way.
-camera: {grip_follow: 1.0}
+# With `cloth_source: camera`: a physics prior (a 204-vertex flex of the sleeve moved by
+# the joint state) predicts how the sleeve slides up the arm and rides on it, a motion
+# depth cannot see; each fit pulls the prior 30 % of the way back. Measured on held-out
+# seeds 100-119: error on the seen vertices 2.51 cm against 2.89 cm with the previous
+# `grip_follow: 1.0` (all vertices 3.09 against 4.44 cm); camera dressing 56/60 on seeds
+# 0-19, 100-119, 200-219 either way; 28 ms per frame with the fit (benchmarks/README.md).
+camera: {prior_vertices: 204, prior_gain: 0.3}
 start_pose: start
 poses:
   start:

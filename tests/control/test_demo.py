@@ -60,6 +60,7 @@ def test_a_camera_task_aligns_on_the_estimate_and_logs_its_frames(tmp_path):
         short, run_dir=tmp_path, on_frame=lambda f, e, b: frames.append((f.stamp, e.ok))
     )
     assert metrics.camera is not None and metrics.camera["frames"] == len(frames) > 10
+    assert metrics.camera["prior_ms_median"] > 0  # the shipped sleeve runs the physics prior
     assert all(ok for _, ok in frames)
     _, ticks = read_ticklog(tmp_path / "ticks.jsonl")
     logged = [t["camera"] for t in ticks if "camera" in t]
