@@ -216,3 +216,20 @@ def test_emulator_in_its_own_process(mode):
         assert ph.read1ByteTxRx(port, 4, 70)[0] == 0x04
         assert emu.get(4, "Present Temperature") > 80
         port.closePort()
+
+
+def test_time_the_emulator_could_not_listen_is_not_host_silence():
+    """A loaded machine can keep the emulator from running while the host's packets wait
+    in the pty; a real servo would have heard them. Credited time does not trip the Bus
+    Watchdog; real silence after it still does."""
+    from robodress.hal.dynamixel.emulator.servo import EmulatedServo
+
+    servo = EmulatedServo(ServoSpec(1, "XM430-W350", 2048), 0.0)
+    assert servo.write(64, bytes([1])) == 0  # torque on
+    assert servo.write(98, bytes([5])) == 0  # Bus Watchdog 100 ms
+    servo.touch(0.0)
+    servo.unobserved(0.15)  # the emulator was kept from running for 150 ms
+    servo.update(0.2)
+    assert servo.get("Bus Watchdog") == 5  # 50 ms of observed silence: fine
+    servo.update(0.26)
+    assert servo.get("Bus Watchdog") == -1  # 110 ms of observed silence: tripped

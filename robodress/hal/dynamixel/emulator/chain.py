@@ -68,6 +68,11 @@ class ServoChain:
         servos = {s.dxl_id: EmulatedServo(s, now) for s in specs}
         return cls(servos, random.Random(seed))
 
+    def unobserved(self, seconds: float) -> None:
+        """Credit every servo's Bus Watchdog with time the emulator could not listen."""
+        for servo in self.servos.values():
+            servo.unobserved(seconds)
+
     # --- dispatch ------------------------------------------------------------------------
     def handle(self, ins: p.Instruction, baud: int, now: float) -> bytes:
         """The bytes the chain replies to ``ins`` received at ``baud`` [bit/s]."""

@@ -30,6 +30,11 @@ from robodress.hal.dynamixel.emulator.servo import ServoSpec
 log = logging.getLogger(__name__)
 
 _TCGETS2 = 0x802C542A
+#: [s] The serving loop wakes at least this often, so a late wake-up shows.
+LISTEN_S = 0.01
+#: [s] A wake-up later than its timeout by more than this means the process was kept
+#: from running: that time is not counted as host silence (``ServoChain.unobserved``).
+LATE_SLACK_S = 0.005
 
 
 def _answering(ins: Instruction, n_servos: int) -> int:
@@ -217,10 +222,15 @@ class BusServer:
                 fds = [self._wake_r] + ([self.master] if self.master >= 0 else [])
                 if conn is not None:
                     fds.append(conn.fileno())
-                timeout = 0.5
+                timeout = LISTEN_S
                 if self.scheduled:
                     timeout = min(timeout, max(0.0, self.scheduled[0][0] - time.monotonic()))
+                t_call = time.monotonic()
                 ready, _, _ = select.select(fds, [], [], timeout)
+                late = time.monotonic() - t_call - timeout - LATE_SLACK_S
+                if late > 0:
+                    with self.lock:
+                        self.chain.unobserved(late)
                 self._run_due()
                 if self._wake_r in ready:
                     os.read(self._wake_r, 64)
@@ -299,7 +309,15 @@ class BusServer:
 
 
 def serve_process(fd: int) -> None:
-    """Entry point of the emulator process: specs and options arrive on the pipe ``fd``."""
+    """Entry point of the emulator process: specs and options arrive on the pipe ``fd``.
+
+    The process asks for a higher scheduling priority where it may (root): the servos
+    it stands for run on their own chips and are never kept waiting by the host's work.
+    """
+    try:
+        os.nice(-10)
+    except OSError:  # not permitted: the Bus Watchdog's credit for late wake-ups remains
+        pass
     conn = Connection(fd)
     specs, options = conn.recv()
     server = BusServer(specs, options)

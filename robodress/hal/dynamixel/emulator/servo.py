@@ -266,6 +266,16 @@ class EmulatedServo:
             self._vel = 0.0
         self._refresh_present()
 
+    def unobserved(self, seconds: float) -> None:
+        """Do not count ``seconds`` in which the emulator could not listen as host silence.
+
+        A real servo hears the wire all the time; the emulator hears it only while its
+        process runs. The time it was kept from running (a loaded machine: its packets
+        waited in the pty) is credited to the Bus Watchdog, so that the watchdog trips
+        on a silent host and not on a busy emulator.
+        """
+        self._last_comm += max(0.0, float(seconds))
+
     # --- host access ----------------------------------------------------------------------
     def touch(self, now: float) -> None:
         """Note an instruction for this servo (the Bus Watchdog's heartbeat)."""
