@@ -11,6 +11,8 @@ From a depth frame to a mesh in the garment template's vertex order:
   lengths, smoothness, pins and limb push-out at full resolution), warm-started;
 - :mod:`.estimator`: :class:`ClothEstimator`, the state between frames (grips, last
   estimate, staleness);
+- :mod:`.cloth_prior`: :class:`ClothPrior`, a coarse flex of the garment moved by the
+  joint state, whose motion starts each fit (the slide depth cannot see);
 - :mod:`.visibility`: which vertices a camera sees (the benchmark's ground truth);
 - :mod:`.extrinsics`: the camera's pose from a marker held at known FK poses.
 
@@ -18,6 +20,7 @@ depthai and OpenCV (the ``camera`` extra) are imported only by the modules that 
 """
 
 from robodress.perception.camera import CameraSource, DepthFrame, intrinsics_from_fovy
+from robodress.perception.cloth_prior import ClothPrior
 from robodress.perception.estimator import (
     ClothEstimator,
     Estimate,
@@ -32,6 +35,7 @@ from robodress.perception.visibility import visible_vertices
 __all__ = [
     "CameraSource",
     "ClothEstimator",
+    "ClothPrior",
     "DepthFrame",
     "Estimate",
     "EstimatorSettings",
