@@ -53,7 +53,7 @@ class FeedStats:
         rejected: Frames the estimator refused.
         frame_ms: Time from the raw frame to the estimate, per accepted frame [ms].
         prior_ms: Time the physics prior took per accepted frame (its steps since the
-            last frame and its correction) [ms]; empty without a prior.
+            last accepted frame and its correction) [ms]; empty without a prior.
     """
 
     frames: int = 0
@@ -103,6 +103,8 @@ class CameraClothFeed:
     ) -> None:
         if not period > 0 or not tick > 0:
             raise ValueError(f"camera period and tick must be > 0, got {period}, {tick}")
+        if not 0.0 <= prior_gain <= 1.0:
+            raise ValueError(f"prior gain must be in [0, 1], got {prior_gain}")
         self.camera = camera
         self.estimator = estimator
         self.kin = kin
@@ -289,6 +291,9 @@ class ThreadedCameraClothFeed(CameraClothFeed):
         import threading  # noqa: PLC0415
 
         super().__init__(*args, **kwargs)
+        # Its own kinematics: MujocoKinematics keeps one MjData, and the control thread
+        # (the actions, a session's shadow check) uses the caller's at the same time.
+        self.kin = MujocoKinematics(self.kin.rig)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -390,9 +395,9 @@ def twin_cloth_feed(
     the estimate with the ground truth at the frame's time.
 
     With ``prior_vertices`` set, the feed steps a physics prior: a coarse flex of the
-    garment in its own copy of the scene, with the garment's ``nominal`` parameters
-    (e.g. ``{"friction": 0.5, "edge_solref": 0.01}``, the task's, not the twin's varied
-    ones) and a 4 ms step.
+    garment in its own copy of the scene with a 4 ms step. Pass the task's garment as
+    ``nominal`` (e.g. ``{"friction": 0.5, "edge_solref": 0.01}``); without it the prior
+    takes the twin's own parameters, which a trial may have varied: the true cloth's.
     """
     from robodress.perception.noise import NoisyCamera, OakNoise  # noqa: PLC0415
 

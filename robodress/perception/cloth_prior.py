@@ -73,6 +73,10 @@ def surface_weights(
 
 
 PIN_MASS = 1e3  # [kg] a pinned vertex's mass: the cloth cannot move it within a step
+MAX_SPAN = 0.25  # [s] the longest span one call of ClothPrior.advance steps
+#: [m] The farthest a template vertex may lie from the prior's rest surface: further, the
+#: prior's garment is not the template's (another garment, another size).
+MAX_REST_GAP = 0.01
 
 
 @dataclass
@@ -114,10 +118,22 @@ class ClothPrior:
         for ids in scene.grip_eq_ids.values():
             self.data.eq_active[np.asarray(ids, dtype=np.int64)] = 0
         coarse_rest = scene.garment.vertices
+        template_rest = np.asarray(template_rest, dtype=float)
         self.to_template = surface_weights(coarse_rest, scene.garment.faces, template_rest)
         self.from_template = surface_weights(template_rest, template_faces, coarse_rest)
+        gap = float(
+            np.max(np.linalg.norm(self.to_template @ coarse_rest - template_rest, axis=1))
+        )
+        if gap > MAX_REST_GAP:
+            raise ConfigError(
+                None,
+                "camera.prior_vertices",
+                f"the prior's garment ({scene.garment.n_vertices} vertices) does not match "
+                f"the template (up to {gap * 100:.1f} cm apart at rest): the prior rebuilds "
+                "the scene's garment from its parameters, so a custom garment has none",
+            )
         self._coarse_rest = coarse_rest
-        self._template_rest = np.asarray(template_rest, dtype=float)
+        self._template_rest = template_rest
         self._base = self.model.body_pos[scene.vertex_body_ids].copy()
         self._mass = self.model.body_mass[scene.vertex_body_ids].copy()
         self._qadr = scene.vertex_qadr
@@ -197,7 +213,9 @@ class ClothPrior:
         """Step the coarse garment to ``stamp``, the robot moving linearly to ``q``.
 
         Whole steps only: the prior stops at the last step before ``stamp`` and the
-        next call goes on from there.
+        next call goes on from there. After a gap longer than ``MAX_SPAN`` (frames or
+        ticks missed) it steps the last ``MAX_SPAN`` only, so that a pause does not
+        hold up the next frame.
 
         Args:
             stamp: Time to reach [s] (no-op unless it is at least one step ahead).
@@ -209,9 +227,11 @@ class ClothPrior:
             UnknownNameError: A gripping effector has no pose.
             ValueError: ``q`` is not a finite (nq,) vector.
         """
+        q = _joint_vector(q, self.nq)
+        if float(stamp) - self.stamp > MAX_SPAN:  # a long gap: catch up on its end only
+            self.stamp = float(stamp) - MAX_SPAN
         span = float(stamp) - self.stamp
         steps = int(np.floor(span / self.dt + 1e-6))
-        q = _joint_vector(q, self.nq)
         for eff in self._pins:
             if eff not in poses:
                 raise UnknownNameError("body pose", eff, list(poses))
@@ -222,7 +242,7 @@ class ClothPrior:
         for eff, pin in self._pins.items():
             T1 = np.asarray(poses[eff], dtype=float)
             ends[eff] = pin.local @ T1[:3, :3].T + T1[:3, 3]
-        for k in range(1, steps + 1):
+        for k in range(steps):  # the state at the step's start, moving on at dq and v
             s = k * self.dt / span
             self._set_robot(q0 + s * (q - q0), dq)
             for eff, pin in self._pins.items():

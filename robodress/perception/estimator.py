@@ -304,7 +304,12 @@ class ClothEstimator:
         limbs = occluders if s.push_out else ()
         carried = self._grip_motion(body_poses)
         if motion is not None:
-            carried = np.asarray(motion, dtype=float).reshape(self.vertices.shape)
+            carried = np.asarray(motion, dtype=float)
+            if carried.shape != self.vertices.shape or not np.all(np.isfinite(carried)):
+                raise ValueError(
+                    f"motion must be finite {self.vertices.shape} displacements, "
+                    f"got shape {carried.shape}"
+                )
         fit = self.registration.fit(
             self._predict(frame.stamp) + carried, cloud, view, pins, limbs
         )

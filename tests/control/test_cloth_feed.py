@@ -142,8 +142,12 @@ def test_the_task_cameras_physics_prior_follows_the_twin_and_is_timed(rig, scene
         assert feed.prior is not None and feed.prior_gain == 0.3
         assert len(feed.prior.vertices()) < scene.garment.n_vertices
         estimates = []
-        for _ in range(10):
-            backend.send_positions(backend.read_state().q)
+        start = feed.prior.vertices()
+        q = backend.read_state().q.copy()
+        shoulder = rig.joint_index("l_shoulder_pitch")
+        for _ in range(10):  # the clamp swings the sleeve
+            q[shoulder] += 0.01
+            backend.send_positions(q)
             backend.wait_for_tick()
             state = backend.read_state()
             estimate = feed.tick(state.stamp, state.q, backend.gripped)
@@ -151,6 +155,11 @@ def test_the_task_cameras_physics_prior_follows_the_twin_and_is_timed(rig, scene
                 estimates.append(estimate)
         assert feed.prior.gripping == ["l_clamp"]
         assert abs(feed.prior.stamp - state.stamp) <= feed.prior.dt + 1e-9
+        pin = feed.prior._pins["l_clamp"]
+        T = feed._pose(state.q, "l_clamp")
+        held = pin.local @ T[:3, :3].T + T[:3, 3]
+        assert np.allclose(feed.prior.vertices()[pin.vertex_ids], held, atol=2e-4)
+        assert np.linalg.norm(held - start[pin.vertex_ids], axis=1).min() > 0.005
         assert all("prior" in e.timings and e.timings["prior"] > 0 for e in estimates)
         assert len(feed.stats.prior_ms) == len(estimates)
         assert "prior_ms_median" in feed.stats.to_json()

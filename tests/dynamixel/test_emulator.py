@@ -233,3 +233,11 @@ def test_time_the_emulator_could_not_listen_is_not_host_silence():
     assert servo.get("Bus Watchdog") == 5  # 50 ms of observed silence: fine
     servo.update(0.26)
     assert servo.get("Bus Watchdog") == -1  # 110 ms of observed silence: tripped
+
+
+def test_only_a_late_wake_up_with_packets_waiting_is_credited():
+    from robodress.hal.dynamixel.emulator.server import LATE_SLACK_S, unobserved_time
+
+    assert unobserved_time(0.008, 0.01, True) == 0.0  # on time
+    assert unobserved_time(0.2, 0.01, True) == pytest.approx(0.19 - LATE_SLACK_S)
+    assert unobserved_time(0.2, 0.01, False) == 0.0  # the host was silent: that counts

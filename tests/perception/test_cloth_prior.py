@@ -65,7 +65,7 @@ def test_pinned_cloth_hangs_still_and_follows_a_moving_gripper(prior, sleeve_sce
     shift = np.array([0.03, 0.0, 0.0])
     prior.advance(0.8, q, {"l_clamp": _pose(shift)})
     moved = prior.vertices() - before
-    assert np.allclose(moved[pins], shift, atol=5e-4)  # the pins' last step: v dt
+    assert np.allclose(moved[pins], shift, atol=1e-4)  # on the gripper at the stamp
     assert moved[:, 0].mean() > 0.01  # the cloth came along
     with pytest.raises(Exception, match="l_clamp"):
         prior.advance(1.0, q, {})
@@ -121,3 +121,22 @@ def test_bad_inputs_are_refused_with_what_was_wrong(prior, sleeve):
         prior.correct(sleeve.vertices, gain=2.0)
     with pytest.raises(ValueError, match="template positions"):
         prior.correct(sleeve.vertices[:10])
+
+
+def test_a_prior_of_another_garment_is_refused(sleeve_scene):
+    from robodress.errors import ConfigError
+
+    wide = make_sleeve(0.09, 0.45, n_vertices=500)  # not the scene's 6 cm sleeve
+    q = np.zeros(sleeve_scene.rig.nq)
+    with pytest.raises(ConfigError, match="does not match the template"):
+        ClothPrior(sleeve_scene, wide.vertices, wide.faces, wide.vertices, q, 0.0)
+
+
+def test_a_long_gap_is_caught_up_on_its_end_only(prior):
+    from robodress.perception.cloth_prior import MAX_SPAN
+
+    q = prior.data.qpos[: prior.nq].copy()
+    before = prior.data.time
+    prior.advance(30.0, q, {})
+    assert prior.stamp == pytest.approx(30.0, abs=prior.dt)
+    assert prior.data.time - before == pytest.approx(MAX_SPAN, abs=prior.dt)

@@ -185,3 +185,14 @@ def test_the_warm_start_follows_a_moving_grip(sleeve, camera):
         far = np.argsort(sleeve.vertices[:, 2])[:50]  # the cuff end, 45 cm from the grip
         errors[follow] = np.linalg.norm(out.vertices[far] - truth[far], axis=1).mean()
     assert errors[1.0] < 0.6 * errors[0.0], errors
+
+
+def test_a_bad_motion_is_refused(estimator, sleeve, camera):
+    K, T = camera
+    frame = render(K, T, world(sleeve.vertices), sleeve.faces, stamp=0.04)
+    with pytest.raises(ValueError, match="motion must be finite"):
+        estimator.update(frame, [], {}, np.zeros((3, sleeve.n_vertices)))
+    bad = np.zeros((sleeve.n_vertices, 3))
+    bad[0, 0] = np.nan
+    with pytest.raises(ValueError, match="motion must be finite"):
+        estimator.update(frame, [], {}, bad)

@@ -68,9 +68,15 @@ class ServoChain:
         servos = {s.dxl_id: EmulatedServo(s, now) for s in specs}
         return cls(servos, random.Random(seed))
 
-    def unobserved(self, seconds: float) -> None:
-        """Credit every servo's Bus Watchdog with time the emulator could not listen."""
+    def unobserved(self, seconds: float, since: float) -> None:
+        """Credit every servo's Bus Watchdog with time the emulator could not listen.
+
+        Args:
+            seconds: How long it could not listen [s].
+            since: When that began [s]; a trip already due then is recorded first.
+        """
         for servo in self.servos.values():
+            servo.update(since)
             servo.unobserved(seconds)
 
     # --- dispatch ------------------------------------------------------------------------

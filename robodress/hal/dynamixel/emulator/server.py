@@ -33,8 +33,22 @@ _TCGETS2 = 0x802C542A
 #: [s] The serving loop wakes at least this often, so a late wake-up shows.
 LISTEN_S = 0.01
 #: [s] A wake-up later than its timeout by more than this means the process was kept
-#: from running: that time is not counted as host silence (``ServoChain.unobserved``).
+#: from running (see :func:`unobserved_time`).
 LATE_SLACK_S = 0.005
+
+
+def unobserved_time(waited: float, timeout: float, packets_waiting: bool) -> float:
+    """How long the emulator could not hear a host that was talking [s].
+
+    ``select`` was given ``timeout`` and returned after ``waited``. Returning later
+    than the timeout (beyond ``LATE_SLACK_S``) means the process was kept from running.
+    If packets were waiting when it ran again, they came during that time and a real
+    servo would have heard them then: the lateness is not host silence. Without packets
+    waiting the host was silent all along, and nothing is credited.
+    """
+    if not packets_waiting:
+        return 0.0
+    return max(0.0, waited - timeout - LATE_SLACK_S)
 
 
 def _answering(ins: Instruction, n_servos: int) -> int:
@@ -178,6 +192,10 @@ class BusServer:
         self._wake_r, self._wake_w = os.pipe()
         self._running = True
         self.vanish_requested = False
+        #: Credit late wake-ups to the Bus Watchdogs (:func:`unobserved_time`). Only in
+        #: a process of its own: in the host's process, a host holding the GIL also
+        #: stalls the emulator, and that silence is real.
+        self.credit_late_wakeups = False
         self._wire_free = 0.0
         self.scheduled: list[tuple[float, str, tuple]] = []
         self.fired: list[tuple[str, tuple, float]] = []
@@ -222,15 +240,17 @@ class BusServer:
                 fds = [self._wake_r] + ([self.master] if self.master >= 0 else [])
                 if conn is not None:
                     fds.append(conn.fileno())
-                timeout = LISTEN_S
+                timeout = LISTEN_S if self.credit_late_wakeups else 0.5
                 if self.scheduled:
                     timeout = min(timeout, max(0.0, self.scheduled[0][0] - time.monotonic()))
                 t_call = time.monotonic()
                 ready, _, _ = select.select(fds, [], [], timeout)
-                late = time.monotonic() - t_call - timeout - LATE_SLACK_S
-                if late > 0:
-                    with self.lock:
-                        self.chain.unobserved(late)
+                if self.credit_late_wakeups:
+                    waiting = self.master >= 0 and self.master in ready
+                    late = unobserved_time(time.monotonic() - t_call, timeout, waiting)
+                    if late > 0:
+                        with self.lock:
+                            self.chain.unobserved(late, t_call)
                 self._run_due()
                 if self._wake_r in ready:
                     os.read(self._wake_r, 64)
@@ -321,5 +341,6 @@ def serve_process(fd: int) -> None:
     conn = Connection(fd)
     specs, options = conn.recv()
     server = BusServer(specs, options)
+    server.credit_late_wakeups = True
     conn.send(server.port)
     server.serve(conn)

@@ -270,9 +270,10 @@ class EmulatedServo:
         """Do not count ``seconds`` in which the emulator could not listen as host silence.
 
         A real servo hears the wire all the time; the emulator hears it only while its
-        process runs. The time it was kept from running (a loaded machine: its packets
-        waited in the pty) is credited to the Bus Watchdog, so that the watchdog trips
-        on a silent host and not on a busy emulator.
+        process runs. When it was kept from running and the host's packets waited in the
+        pty meanwhile, that time is credited to the Bus Watchdog, so that the watchdog
+        trips on a silent host and not on a busy emulator (see the server's
+        ``unobserved_time``).
         """
         self._last_comm += max(0.0, float(seconds))
 
