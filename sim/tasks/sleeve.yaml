@@ -17,8 +17,8 @@ cloth_source: sim
 # the joint state) predicts how the sleeve slides up the arm and rides on it, a motion
 # depth cannot see; each fit pulls the prior 30 % of the way back. Measured on held-out
 # seeds 100-119: error on the seen vertices 2.58 cm against 2.89 cm with the previous
-# `grip_follow: 1.0` (all vertices 3.17 against 4.44 cm); camera dressing 56/60 on seeds
-# 0-19, 100-119, 200-219 either way; 25-28 ms per frame with the fit (benchmarks/README.md).
+# `grip_follow: 1.0` (all vertices 3.17 against 4.44 cm); camera dressing 58/60 against
+# 56/60 on seeds 0-19, 100-119, 200-219; 25-28 ms per frame with the fit (benchmarks/README.md).
 camera: {prior_vertices: 204, prior_gain: 0.3}
 start_pose: start
 poses:
