@@ -187,3 +187,34 @@ def test_a_prior_without_the_start_joint_state_is_refused(rig, scene):
                 [],
                 backend.control_dt,
             )
+
+
+def test_the_threaded_feed_steps_its_prior_on_the_worker_with_its_own_kinematics(rig, scene):
+    """On hardware the worker steps the prior to each frame's time before the fit; the
+    feed's kinematics is not the caller's (one MjData must not serve two threads)."""
+    import time
+
+    from robodress.control.cloth_feed import ThreadedCameraClothFeed
+
+    backend = SimBackend(scene)
+    with backend:
+        cam = backend.depth_camera(mode="cpu")
+        frames = [cam.read()]
+        q = backend.read_state().q
+        start = backend.cloth_observation().vertices
+    kin = MujocoKinematics(rig)
+    spec = CameraSpec(fps=30.0, noise=False, prior_vertices=120, prior_gain=0.3)
+    t0 = time.monotonic()
+    feed = ThreadedCameraClothFeed.for_scene(
+        ReplayCamera(frames, period=1 / 30), scene, start, t0, spec, kin, [], 0.02, q=q
+    )
+    assert feed.kin is not kin and feed.prior is not None
+    with feed:
+        deadline = time.monotonic() + 10.0
+        while len(feed.stats.prior_ms) < 5 and time.monotonic() < deadline:
+            feed.tick(time.monotonic(), q, {"l_clamp": "armhole"})
+            time.sleep(0.02)
+    assert len(feed.stats.prior_ms) >= 5 and feed.error is None
+    assert feed.prior.gripping == ["l_clamp"]
+    assert feed.prior.stamp - t0 > 4 / 30 - feed.prior.dt  # stepped along with the frames
+    assert np.median(np.linalg.norm(feed.last.vertices - start, axis=1)) < 0.03
