@@ -240,8 +240,8 @@ class CameraClothFeed:
 
     def _advance_prior(self, stamp: float, q: np.ndarray) -> None:
         """Step the physics prior (if any) to ``stamp`` with the robot at ``q``."""
-        if self.prior is None:
-            return
+        if self.prior is None or stamp - self.prior.stamp < self.prior.dt * (1 - 1e-6):
+            return  # no step due (e.g. the frame of a tick that already stepped)
         t0 = time.perf_counter()
         poses = {eff: self._pose(q, eff) for eff in self.prior.gripping}
         self.prior.advance(stamp, q, poses)

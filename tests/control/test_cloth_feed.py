@@ -48,6 +48,13 @@ def test_feed_reads_at_the_camera_rate_and_flags_stale_estimates(rig, scene):
         assert feed.estimator.gripping == []
 
 
+def _one_twin_frame(scene):
+    """One noiseless depth frame of the settled scene, its joint state and garment."""
+    with SimBackend(scene) as backend:
+        frames = [backend.depth_camera(mode="cpu").read()]
+        return frames, backend.read_state().q, backend.cloth_observation().vertices
+
+
 class ReplayCamera:
     """Replays recorded twin frames at a fixed rate, stamped on the monotonic clock."""
 
@@ -92,12 +99,7 @@ def test_threaded_feed_publishes_fresh_estimates_and_goes_stale_when_the_camera_
     from robodress.errors import HardwareError
     from robodress.perception.estimator import ClothEstimator
 
-    backend = SimBackend(scene)
-    with backend:
-        cam = backend.depth_camera(mode="cpu")
-        frames = [cam.read()]
-        q = backend.read_state().q
-        start = backend.cloth_observation().vertices
+    frames, q, start = _one_twin_frame(scene)
     replay = ReplayCamera(frames, period=1 / 30)
     estimator = ClothEstimator(scene.garment, start, stamp=time.monotonic())
     grips = lambda eff, feat: scene.grip(eff, feat).vertices  # noqa: E731
@@ -196,12 +198,7 @@ def test_the_threaded_feed_steps_its_prior_on_the_worker_with_its_own_kinematics
 
     from robodress.control.cloth_feed import ThreadedCameraClothFeed
 
-    backend = SimBackend(scene)
-    with backend:
-        cam = backend.depth_camera(mode="cpu")
-        frames = [cam.read()]
-        q = backend.read_state().q
-        start = backend.cloth_observation().vertices
+    frames, q, start = _one_twin_frame(scene)
     kin = MujocoKinematics(rig)
     spec = CameraSpec(fps=30.0, noise=False, prior_vertices=120, prior_gain=0.3)
     t0 = time.monotonic()
