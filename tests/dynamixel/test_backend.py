@@ -27,11 +27,16 @@ DT = 0.02
 
 @pytest.fixture
 def make(rig):
-    """Factory of (backend, emulator); emulators are stopped at teardown."""
+    """Factory of (backend, emulator); emulators are stopped at teardown.
+
+    The emulator runs in its own process, as servos run on their own chips: in the
+    host's process it shares the GIL, and the timing tests here (detection within two
+    periods, retries within the Bus Watchdog) failed 3 runs in 6 on a noisy machine.
+    """
     emus = []
 
     def _make(config_path=None, q=None, **kw):
-        be, emu = emulated_backend(rig, config_path, q=q, **kw)
+        be, emu = emulated_backend(rig, config_path, q=q, mode="process", **kw)
         emus.append(emu)
         return be, emu
 
