@@ -276,6 +276,31 @@ def test_dropped_and_corrupted_replies_are_retried(make, rig):
         assert stats["dropped"] + stats["corrupted"] > 0 and be.stop_report is None
 
 
+def test_replies_slower_than_the_learnt_timeout_are_still_heard(make, rig):
+    # The packet timeouts are capped from the reply times measured on a fast bus. When
+    # the replies become slower than that cap (a loaded host, a slower adapter), every
+    # read used to run out its cap, no reply time was measured again, and three failed
+    # cycles stopped the rig although each reply came within the full timeout.
+    be, emu = make(slack_ms=20.0)
+    with be:
+        q = be.read_state().q
+        for _ in range(30):
+            be.send_positions(q)
+            be.wait_for_tick()
+        reader = be._reader  # noqa: SLF001 - the cap is what this test is about
+        learnt = reader.timeout_cap_ms()
+        full = reader._full[0].timeout_ms  # noqa: SLF001
+        delay_ms = min(3.0 * learnt, 15.0)  # within the tick's time for reads (18 ms)
+        assert 1.5 * learnt < delay_ms < full - 5.0  # the trap: slower than the cap, not lost
+        emu.set_reply_delay(1e-3 * delay_ms)
+        for _ in range(50):
+            be.send_positions(q)
+            be.wait_for_tick()
+        assert be.stop_report is None
+        assert reader.backoffs >= 1 and reader.timeout_cap_ms() > delay_ms
+        assert not be.send_positions(q).held  # the state is read again, every cycle
+
+
 def test_temperature_warns_then_stops(make, rig):
     be, emu = make()
     with be:

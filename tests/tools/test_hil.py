@@ -69,6 +69,8 @@ def test_a_short_session_runs_to_the_end(session, rig, capsys):
     assert json.loads(ticks[0])["header"]["kind"] == "hil" and len(ticks) == s["ticks"] + 1
     bus = [json.loads(x) for x in (run_dir / "bus.jsonl").read_text().splitlines()]
     assert len(bus) == s["ticks"] and all(b["hardware_error"] == [] for b in bus)
+    failed = (run_dir / "failed_reads.jsonl").read_text().splitlines()
+    assert len(failed) == s["failed_reads"]
     config = load_hw_config(hw, rig)
     q_end = config.tick_map().to_rad(np.array([emu.get(i, "Present Position") for i in config.ids]))
     start = load_task(task).poses["start"]
@@ -83,6 +85,18 @@ def test_a_short_session_runs_to_the_end(session, rig, capsys):
     second = max(runs.glob("*/summary.json"), key=lambda p: p.stat().st_mtime)
     s2 = json.loads(second.read_text())
     assert s2["speed_scale"] == 1.0 and s2["reason"] == "reached max_seconds=0.4"
+
+
+def test_reads_that_lost_replies_are_written_to_the_run_folder(session):
+    emu, hw, task, runs = session
+    emu.set_faults(drop_rate=0.1)
+    assert hil.run_session(hw, task, None, True, 1.0, None, None, runs_root=runs, **BUS) == 0
+    s, run_dir = summary_of(runs)
+    lines = [json.loads(x) for x in (run_dir / "failed_reads.jsonl").read_text().splitlines()]
+    assert s["failed_reads"] == len(lines) > 0 and emu.stats()["dropped"] >= len(lines)
+    for read in lines:
+        assert read["started"] <= read["steps"][0]["t0"] <= read["steps"][-1]["t1"]
+        assert read["steps"][0]["what"] == "group read" and read["complete"] in (True, False)
 
 
 def test_an_injected_hardware_error_stops_safely_and_names_the_servo(session):

@@ -1,9 +1,13 @@
-"""What a session records: ``bus.jsonl``, ``session.log``, ticks across phases, the result."""
+"""What a session records.
+
+``bus.jsonl``, ``session.log``, ``failed_reads.jsonl``, ticks across phases, the result.
+"""
 
 from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Any
 
@@ -105,3 +109,31 @@ def result_json(r: RunResult) -> dict[str, Any]:
         "clips": r.clips,
         "actions": [o.__dict__ for o in r.outcomes],
     }
+
+
+def write_failed_reads(path: Path, trace: Iterable[dict]) -> int:
+    """Write the transactions of the state reads that did not get everything; their count.
+
+    One line per read: when it started and its deadline [s, monotonic], the packet
+    timeout cap then and for the next read (lifted after a failure) [ms], whether it
+    ended complete, and each transaction (start, end, what, ids, outcome): after a stop
+    for failed cycles, this tells lost replies from late ones.
+    """
+    n = 0
+    with path.open("w") as f:
+        for read in trace:
+            line = {
+                "started": read["started"],
+                "deadline": read["deadline"],
+                "cap_ms": read["cap_ms"],
+                "next_cap_ms": read.get("next_cap_ms"),
+                "complete": read.get("complete"),
+                "alerts": {str(k): v for k, v in read.get("alerts", {}).items()},
+                "steps": [
+                    {"t0": t0, "t1": t1, "what": what, "ids": list(ids), "detail": detail}
+                    for t0, t1, what, ids, detail in read["steps"]
+                ],
+            }
+            f.write(json.dumps(line) + "\n")
+            n += 1
+    return n

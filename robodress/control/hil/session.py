@@ -30,7 +30,14 @@ from robodress.control.hil.prepare import (
     previous_sessions,
     session_world,
 )
-from robodress.control.hil.record import SessionLog, TickRecorder, Ticks, merge, result_json
+from robodress.control.hil.record import (
+    SessionLog,
+    TickRecorder,
+    Ticks,
+    merge,
+    result_json,
+    write_failed_reads,
+)
 from robodress.control.hil.shadow import ShadowCheck
 from robodress.control.session import (
     TrialObserver,
@@ -267,7 +274,9 @@ def run_session(
         ],
         shadow={"checks": shadow.checks, "refusals": shadow.refusals},
         keepalive_cycles=backend.keepalive_cycles,
-        files={"ticks": "ticks.jsonl", "bus": "bus.jsonl", "log": "session.log"},
+        failed_reads=write_failed_reads(run_dir / "failed_reads.jsonl", backend.bus_trace),
+        files={"ticks": "ticks.jsonl", "bus": "bus.jsonl", "log": "session.log",
+               "failed_reads": "failed_reads.jsonl"},
     )
     if code == EXIT_FAULT and summary.get("reason"):
         log.error("session stopped: %s", summary["reason"])

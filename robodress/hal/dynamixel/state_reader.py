@@ -31,6 +31,14 @@ reply slower than that counts as lost; if it lands during the retry it is taken
 there (it is fresh), so a false loss costs one instruction. Only the probe that
 names a servo unresponsive waits the full timeout, so a slow reply is never
 reported as a silent servo.
+
+A cap learnt on a fast bus must not lock a slower one out: once replies take longer
+than the cap, no read would complete and no new reply time would ever raise it. So,
+as TCP backs off its retransmission timer, a cycle that fails with reads that ran out
+the cap lifts it: the next reads wait their full timeout, and that raised floor decays
+by ``FLOOR_DECAY`` per read answered at the first attempt, while the reply times
+measured under it catch up. A read completed by a retry is timed from its first
+attempt: the retry has often got that attempt's late reply.
 """
 
 from __future__ import annotations
@@ -54,6 +62,9 @@ TICK_WRAP = 32768
 MIN_LATENCY_SAMPLES = 8
 #: New reply times after which the timeout cap is recomputed.
 CAP_REFRESH = 20
+#: Factor on the cap's raised floor per read answered at the first attempt (it halves
+#: in about 35 reads).
+FLOOR_DECAY = 0.98
 
 
 @dataclass(slots=True)
@@ -126,7 +137,8 @@ class StateReader:
                                            else latencies_ms)
         #: The transactions of recent cycles whose first group read failed: dicts with
         #: ``started``, ``deadline`` [s], ``cap_ms``, ``steps`` [(t0, t1, what, ids,
-        #: outcome)], and at the end ``complete`` (all state read) and ``alerts``.
+        #: outcome)], and at the end ``complete`` (all state read), ``alerts`` and
+        #: ``next_cap_ms`` (the cap for the next read, raised if this one failed).
         self.trace: deque[dict] = deque(maxlen=200) if trace is None else trace
         self._steps: list | None = None
         self._all = tuple(self.ids)
@@ -135,6 +147,9 @@ class StateReader:
         self._all_valid.flags.writeable = False
         self._cap: float | None = None
         self._cap_age = 0
+        self._floor_ms = 0.0
+        #: Failed cycles whose group reads ran out the timeout cap (each doubled it).
+        self.backoffs = 0
 
     def _reader(self, ids: tuple[int, ...]) -> tuple[GroupStateRead, np.ndarray]:
         entry = self._readers.get(ids)
@@ -159,7 +174,21 @@ class StateReader:
             p50, p90 = ordered[(n - 1) // 2], ordered[int(0.9 * (n - 1))]
             self._cap = max(2.0 * self.bus.port.latency_ms, min(2.0 * p90 + 0.5, 4.0 * p50 + 1.0))
             self._cap_age = 0
-        return self._cap
+        return max(self._cap, self._floor_ms)
+
+    def _back_off(self) -> None:
+        """A cycle failed with reads that ran out the timeout cap: lift the cap.
+
+        Lost and late replies look alike when the timeout ends. The next reads wait
+        their full timeout again, so replies that have become slower than the cap are
+        heard (and timed) again; the lifted floor decays back by ``FLOOR_DECAY`` per
+        read answered at the first attempt. Doubling instead was too slow: a cap learnt
+        at 3 ms took three failed cycles, a safe stop, to reach a 12 ms reply. Within
+        a cycle the cap stays: a retry often gets the first attempt's late reply, and a
+        longer wait there would leave no time for the retry.
+        """
+        self.backoffs += 1
+        self._floor_ms = self._reader(self._all)[0].timeout_ms
 
     def read(self, deadline: float, probe: bool = True,
              while_waiting: Callable[[], None] | None = None) -> CycleRead:
@@ -169,9 +198,9 @@ class StateReader:
         """
         started = self.clock()
         port = self.bus.port
-        port.cap_ms = cap = self.timeout_cap_ms()
         reader, where = self._full or self._reader(self._all)
         self._full = reader, where
+        port.cap_ms = cap = self.timeout_cap_ms()
         t0 = self.clock()
         try:
             self.bus.group_read(reader, while_waiting)
@@ -184,6 +213,8 @@ class StateReader:
             if not np.count_nonzero(self._is_stale(slice(None), ticks, t0)):
                 port.cap_ms = None
                 self._note_latency((self.clock() - t0) * 1e3)
+                if self._floor_ms:
+                    self._floor_ms *= FLOOR_DECAY
                 self._t_last[:] = t0
                 self._tick_last[:] = ticks
                 if self._silent:
@@ -204,6 +235,7 @@ class StateReader:
         answered: set[int] = set()
         pending = self.ids
         last_break = None
+        t_first, ran_out_cap = t0, False
         try:
             asked = self.ids
             for attempt in range(self.retries + 1):
@@ -216,15 +248,19 @@ class StateReader:
                     reader, where = self._reader(tuple(asked))
                     t0 = self.clock()
                     self.bus.group_read(reader)
-                if len(asked) == n and not reader.missing:
-                    self._note_latency((self.clock() - t0) * 1e3)
+                t1 = self.clock()
+                if not reader.missing:
+                    if len(asked) == n:  # timed from the first attempt: it may be its reply
+                        self._note_latency((t1 - t_first) * 1e3)
                 elif self._steps is None:  # a failure: trace this cycle's transactions
                     self._steps = []
                     self.trace.append({"started": started, "deadline": deadline,
                                        "cap_ms": cap, "steps": self._steps})
                 if self._steps is not None:
-                    self._steps.append((t0, self.clock(), "group read", tuple(asked),
+                    self._steps.append((t0, t1, "group read", tuple(asked),
                                         f"{len(asked) - len(reader.missing)} answered"))
+                ran_out_cap |= bool(reader.missing) and cap is not None and (
+                    t1 - t0) * 1e3 >= cap
                 rows, got = self._decode(reader, where)
                 if len(got):
                     fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
@@ -253,8 +289,11 @@ class StateReader:
                 self._check_alerts(pending, deadline, answered, alerts, unresponsive)
         finally:
             port.cap_ms = None
+            if ran_out_cap and not valid.all():
+                self._back_off()
             if self._steps is not None:
-                self.trace[-1].update(complete=bool(valid.all()), alerts=dict(alerts))
+                self.trace[-1].update(complete=bool(valid.all()), alerts=dict(alerts),
+                                      next_cap_ms=self.timeout_cap_ms())
             self._steps = None
         newly = tuple(i for i in unresponsive if i not in self._silent)
         self._silent.update(unresponsive)

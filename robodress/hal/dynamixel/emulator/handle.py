@@ -125,6 +125,10 @@ class Emulator:
         """Drop / corrupt each reply with these probabilities."""
         self.call("set_faults", drop_rate, corrupt_rate)
 
+    def set_reply_delay(self, seconds: float) -> None:
+        """Delay every reply by ``seconds`` from now on (a slower adapter or host)."""
+        self.call("set_reply_delay", seconds)
+
     def silence(self, dxl_id: int, silent: bool = True) -> float:
         """Make a servo stop (or resume) answering; returns the time [s, monotonic]."""
         return float(self.call("silence", dxl_id, silent))

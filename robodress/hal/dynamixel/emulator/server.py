@@ -108,6 +108,11 @@ class _Control:
     def set_faults(self, drop_rate: float = 0.0, corrupt_rate: float = 0.0) -> None:
         self._chain.faults = FaultConfig(drop_rate, corrupt_rate)
 
+    def set_reply_delay(self, seconds: float) -> None:
+        if not 0.0 <= seconds < 1.0:
+            raise HardwareError(f"reply delay must be in [0, 1) s, got {seconds}")
+        self._s.reply_delay_s = seconds
+
     def silence(self, dxl_id: int, silent: bool = True) -> float:
         self._servo(dxl_id).silent = silent
         return time.monotonic()
@@ -197,6 +202,10 @@ class BusServer:
         #: stalls the emulator, and that silence is real.
         self.credit_late_wakeups = False
         self._wire_free = 0.0
+        #: [s] Every reply comes this much later (a slower adapter, a loaded host);
+        #: the servos go on answering meanwhile, so replies do not queue up.
+        self.reply_delay_s = 0.0
+        self._delayed: list[tuple[float, bytes]] = []
         self.scheduled: list[tuple[float, str, tuple]] = []
         self.fired: list[tuple[str, tuple, float]] = []
 
@@ -243,6 +252,8 @@ class BusServer:
                 timeout = LISTEN_S if self.credit_late_wakeups else 0.5
                 if self.scheduled:
                     timeout = min(timeout, max(0.0, self.scheduled[0][0] - time.monotonic()))
+                if self._delayed:
+                    timeout = min(timeout, max(0.0, self._delayed[0][0] - time.monotonic()))
                 t_call = time.monotonic()
                 ready, _, _ = select.select(fds, [], [], timeout)
                 if self.credit_late_wakeups:
@@ -252,6 +263,7 @@ class BusServer:
                         with self.lock:
                             self.chain.unobserved(late, t_call)
                 self._run_due()
+                self._write_delayed()
                 if self._wake_r in ready:
                     os.read(self._wake_r, 64)
                 if self.vanish_requested:
@@ -274,6 +286,14 @@ class BusServer:
             with self.lock:
                 getattr(self.control, name)(*args)
             self.fired.append((name, args, time.monotonic()))
+
+    def _write_delayed(self) -> None:
+        """Write the delayed replies that are due (see ``reply_delay_s``)."""
+        now = time.monotonic()
+        while self._delayed and self._delayed[0][0] <= now:
+            _, reply = self._delayed.pop(0)
+            if self.master >= 0:
+                os.write(self.master, reply)
 
     def _on_bytes(self) -> None:
         with self.io_lock:
@@ -298,6 +318,10 @@ class BusServer:
                     continue
             if self.options.realtime:
                 self._pace(ins, reply, baud, now)
+            if reply and self.reply_delay_s:
+                self._delayed.append((time.monotonic() + self.reply_delay_s, reply))
+                self.wake()
+                continue
             if reply and self.master >= 0:
                 os.write(self.master, reply)
 
