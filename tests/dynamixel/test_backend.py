@@ -290,14 +290,14 @@ def test_replies_slower_than_the_learnt_timeout_are_still_heard(make, rig):
         reader = be._reader  # noqa: SLF001 - the cap is what this test is about
         learnt = reader.timeout_cap_ms()
         full = reader._full[0].timeout_ms  # noqa: SLF001
-        delay_ms = min(3.0 * learnt, 15.0)  # within the tick's time for reads (18 ms)
+        delay_ms = min(3.0 * learnt, 12.0)  # heard by a retry at the cap's limit (7 ms)
         assert 1.5 * learnt < delay_ms < full - 5.0  # the trap: slower than the cap, not lost
         emu.set_reply_delay(1e-3 * delay_ms)
         for _ in range(50):
             be.send_positions(q)
             be.wait_for_tick()
         assert be.stop_report is None
-        assert reader.backoffs >= 1 and reader.timeout_cap_ms() > delay_ms
+        assert reader.backoffs >= 1 and reader.timeout_cap_ms() >= learnt
         assert not be.send_positions(q).held  # the state is read again, every cycle
 
 

@@ -35,10 +35,13 @@ reported as a silent servo.
 A cap learnt on a fast bus must not lock a slower one out: once replies take longer
 than the cap, no read would complete and no new reply time would ever raise it. So,
 as TCP backs off its retransmission timer, a cycle that fails with reads that ran out
-the cap lifts it: the next reads wait their full timeout, and that raised floor decays
-by ``FLOOR_DECAY`` per read answered at the first attempt, while the reply times
-measured under it catch up. A read completed by a retry is timed from its first
-attempt: the retry has often got that attempt's late reply.
+the cap raises it to its limit, ``MAX_CAP_SHARE`` of the control period (so a retry
+always fits after a lost reply); that raised floor decays by ``FLOOR_DECAY`` per read
+answered at the first attempt, while the reply times measured under it catch up. A
+read completed by a retry is timed from its first attempt: the retry has often got
+that attempt's late reply. Replies later than about twice the limit (most of the
+tick) fail every cycle, and three failed cycles stop the rig: such a bus cannot run
+at this rate.
 """
 
 from __future__ import annotations
@@ -62,6 +65,9 @@ TICK_WRAP = 32768
 MIN_LATENCY_SAMPLES = 8
 #: New reply times after which the timeout cap is recomputed.
 CAP_REFRESH = 20
+#: The cap is at most this share of the control period, so that after a lost reply a
+#: retry still fits in the tick's time for reads (0.9 of the period).
+MAX_CAP_SHARE = 0.35
 #: Factor on the cap's raised floor per read answered at the first attempt (it halves
 #: in about 35 reads).
 FLOOR_DECAY = 0.98
@@ -148,6 +154,7 @@ class StateReader:
         self._cap: float | None = None
         self._cap_age = 0
         self._floor_ms = 0.0
+        self._cap_limit_ms = MAX_CAP_SHARE * 1e3 * control_dt
         #: Failed cycles whose group reads ran out the timeout cap (each doubled it).
         self.backoffs = 0
 
@@ -174,21 +181,22 @@ class StateReader:
             p50, p90 = ordered[(n - 1) // 2], ordered[int(0.9 * (n - 1))]
             self._cap = max(2.0 * self.bus.port.latency_ms, min(2.0 * p90 + 0.5, 4.0 * p50 + 1.0))
             self._cap_age = 0
-        return max(self._cap, self._floor_ms)
+        return min(max(self._cap, self._floor_ms), self._cap_limit_ms)
 
     def _back_off(self) -> None:
-        """A cycle failed with reads that ran out the timeout cap: lift the cap.
+        """A cycle failed with reads that ran out the timeout cap: raise it to its limit.
 
-        Lost and late replies look alike when the timeout ends. The next reads wait
-        their full timeout again, so replies that have become slower than the cap are
-        heard (and timed) again; the lifted floor decays back by ``FLOOR_DECAY`` per
-        read answered at the first attempt. Doubling instead was too slow: a cap learnt
-        at 3 ms took three failed cycles, a safe stop, to reach a 12 ms reply. Within
-        a cycle the cap stays: a retry often gets the first attempt's late reply, and a
-        longer wait there would leave no time for the retry.
+        Lost and late replies look alike when the timeout ends. At the limit
+        (``MAX_CAP_SHARE`` of the period) a reply up to about twice that late is heard,
+        by the first attempt or by the retry, and is timed again, while a lost reply
+        still leaves time for the retry. The raised floor decays by ``FLOOR_DECAY`` per
+        read answered at the first attempt. Doubling the cap instead was too slow: a
+        cap learnt at 3 ms took three failed cycles, a safe stop, to reach a 12 ms
+        reply. Within a cycle the cap stays: a retry often gets the first attempt's
+        late reply.
         """
         self.backoffs += 1
-        self._floor_ms = self._reader(self._all)[0].timeout_ms
+        self._floor_ms = self._cap_limit_ms
 
     def read(self, deadline: float, probe: bool = True,
              while_waiting: Callable[[], None] | None = None) -> CycleRead:
