@@ -130,10 +130,15 @@ def test_points_match_depthai_point_cloud_on_the_host():
     q_out = pc.outputPointCloud.createOutputQueue()
     p.start()
     try:
-        q_in.send(depth_img(z))
-        cloud = q_out.get()
+        # The host node can miss a frame sent while its threads are still starting (one
+        # run in about 15 then waited for ever): send again until a cloud comes back.
+        cloud, give_up = None, time.monotonic() + 30.0
+        while cloud is None and time.monotonic() < give_up:
+            q_in.send(depth_img(z))
+            cloud = q_out.get(datetime.timedelta(seconds=0.5))
     finally:
         p.stop()
+    assert cloud is not None, "depthai's host PointCloud node gave no cloud in 30 s"
     theirs = np.asarray(cloud.getPoints(), dtype=float)
     ours = depth_frame_from_dai(depth_img(z), T_WC, "oak").points_camera()
     assert ours.shape == theirs.shape == ((z > 0).sum(), 3)
