@@ -64,9 +64,11 @@ def test_a_short_session_runs_to_the_end(session, rig, capsys):
     assert s["completed"] and s["failure"] is None and s["stop_report"] is None
     assert s["speed_scale"] == 0.5 and s["first_session"]  # a rig's first session: half speed
     assert [a["status"] for a in s["actions"]] == ["done"] * 6
-    assert s["shadow"]["refusals"] == 0 and s["shadow"]["checks"] >= s["ticks"]
     ticks = (run_dir / "ticks.jsonl").read_text().splitlines()
     assert json.loads(ticks[0])["header"]["kind"] == "hil" and len(ticks) == s["ticks"] + 1
+    # Every goal written was checked (a tick whose state read failed writes none: held).
+    held = sum(json.loads(x)["held"] for x in ticks[1:])
+    assert s["shadow"]["refusals"] == 0 and s["shadow"]["checks"] >= s["ticks"] - held
     bus = [json.loads(x) for x in (run_dir / "bus.jsonl").read_text().splitlines()]
     assert len(bus) == s["ticks"] and all(b["hardware_error"] == [] for b in bus)
     failed = (run_dir / "failed_reads.jsonl").read_text().splitlines()

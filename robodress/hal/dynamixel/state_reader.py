@@ -18,7 +18,8 @@ the deadline goes to cheaper transactions that still reveal a hardware error: on
 group read of the 1-byte Hardware Error Status of the missing servos, then pings
 of those still unheard (every status packet carries the Alert bit, 0x80, of a
 servo with a hardware error), and a 1-byte read of the Hardware Error Status of a
-servo that showed the Alert bit. So a hardware error is seen in the cycle it
+servo that showed the Alert bit (pings and these reads are repeated while time
+allows when their reply is lost). So a hardware error is seen in the cycle it
 happened even when no state came through.
 
 Timeouts follow the reply times measured on this bus: once enough group reads have
@@ -393,13 +394,15 @@ class StateReader:
             i = todo.pop(0)
             if not self._ping(i, answered, alerts, unresponsive):
                 todo.append(i)  # a lost reply: ask again later while time allows
-        for i in [i for i, bits in alerts.items() if bits is None]:
-            if self.clock() + cost > deadline:
-                break
+        unread = [i for i, bits in alerts.items() if bits is None]
+        while unread and self.clock() + cost <= deadline:
+            i = unread.pop(0)
             t0 = self.clock()
             data = self.bus.read_once(i, self.hardware_error_address, 1)
             if self._steps is not None:
                 self._steps.append((t0, self.clock(), "read Hardware Error Status", (i,),
                                     "lost" if data is None else f"0x{data[0]:02x}"))
-            if data is not None:
+            if data is None:
+                unread.append(i)  # lost: read it again while time allows
+            else:
                 alerts[i] = data[0]
