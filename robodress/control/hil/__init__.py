@@ -41,7 +41,8 @@ steps. The twin's verdict (dressed or not, the ratios) goes into the summary.
 
 The session is recorded in a run folder: ``ticks.jsonl`` (the controller's tick log,
 its ticks numbered across both phases), ``bus.jsonl`` (per-tick servo telemetry and
-bus events), ``session.log`` and ``summary.json``.
+bus events), ``failed_reads.jsonl`` (the transactions of every state read that failed
+at its first attempt), ``session.log`` and ``summary.json``.
 """
 
 from robodress.control.hil.backend import HilBackend
