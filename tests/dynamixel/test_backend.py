@@ -278,30 +278,34 @@ def test_dropped_and_corrupted_replies_are_retried(make, rig):
         assert stats["dropped"] + stats["corrupted"] > 0 and be.stop_report is None
 
 
-def test_replies_slower_than_the_learnt_timeout_are_still_heard(make, rig):
+def test_replies_slower_than_the_learnt_timeout_are_still_heard(make, rig, tmp_path):
     # The packet timeouts are capped from the reply times measured on a fast bus. When
     # the replies become slower than that cap (a loaded host, a slower adapter), every
     # read used to run out its cap, no reply time was measured again, and three failed
     # cycles stopped the rig although each reply came within the full timeout.
-    be, emu = make(slack_ms=20.0)
+    # 10 Hz: room in the tick for a delay over twice the learnt cap (beyond what a retry
+    # at the old cap heard) even on a slow machine, where the cap is learnt at 15-20 ms.
+    be, emu = make(variant(tmp_path, control_rate_hz=10, watchdog_ms=500), slack_ms=80.0)
     with be:
         q = be.read_state().q
-        for _ in range(30):
+        for _ in range(20):
             be.send_positions(q)
             be.wait_for_tick()
         reader = be._reader  # noqa: SLF001 - the cap is what this test is about
         learnt = reader.timeout_cap_ms()
-        full = reader._full[0].timeout_ms  # noqa: SLF001
-        delay_ms = min(3.0 * learnt, 12.0)  # heard by a retry at the cap's limit (7 ms)
-        assert 1.5 * learnt < delay_ms < full - 5.0  # the trap: slower than the cap, not lost
+        p50 = float(np.median(be._latencies_ms))  # noqa: SLF001
+        limit = 0.35 * 100.0  # the cap's limit at 10 Hz [ms]: a retry at it hears 2x that
+        delay_ms = min(3.0 * learnt, 2.0 * limit - 2.0 * p50 - 3.0)
+        assert 2.0 * learnt < delay_ms  # the trap: later than a retry at the cap hears
+        assert delay_ms + 2.0 * p50 < reader._full[0].timeout_ms  # noqa: SLF001 - not lost
         emu.set_reply_delay(1e-3 * delay_ms)
         held = 0
-        for _ in range(50):
+        for _ in range(30):
             held += be.send_positions(q).held  # a write is held after a failed read
             be.wait_for_tick()
         assert be.stop_report is None
         assert reader.backoffs >= 1 and reader.timeout_cap_ms() >= learnt
-        assert held <= 5  # the state is read again: nearly every cycle writes
+        assert held <= 4  # the state is read again: nearly every cycle writes
 
 
 def test_temperature_warns_then_stops(make, rig):

@@ -258,7 +258,14 @@ class StateReader:
                     t0 = self.clock()
                     self.bus.group_read(reader)
                 t1 = self.clock()
-                if not reader.missing:
+                rows, got = self._decode(reader, where)
+                stale = 0
+                if len(got):
+                    fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
+                    stale = len(got) - int(np.count_nonzero(fresh))
+                    got, rows = got[fresh], rows[fresh]
+                    values[got], valid[got], read_at[got] = rows, True, t0
+                if not reader.missing and not stale:
                     if len(asked) == n:  # timed from the first attempt: it may be its reply
                         self._note_latency((t1 - t_first) * 1e3)
                 elif self._steps is None:  # a failure: trace this cycle's transactions
@@ -266,15 +273,11 @@ class StateReader:
                     self.trace.append({"started": started, "deadline": deadline,
                                        "cap_ms": cap, "steps": self._steps})
                 if self._steps is not None:
+                    outcome = f"{len(asked) - len(reader.missing)} answered"
                     self._steps.append((t0, t1, "group read", tuple(asked),
-                                        f"{len(asked) - len(reader.missing)} answered"))
+                                        outcome + (f", {stale} stale" if stale else "")))
                 ran_out_cap |= bool(reader.missing) and cap is not None and (
                     t1 - t0) * 1e3 >= cap
-                rows, got = self._decode(reader, where)
-                if len(got):
-                    fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
-                    got, rows = got[fresh], rows[fresh]
-                    values[got], valid[got], read_at[got] = rows, True, t0
                 if valid.all():
                     break
                 pending = [self.ids[k] for k in np.flatnonzero(~valid)]
