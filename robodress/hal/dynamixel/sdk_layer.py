@@ -343,6 +343,25 @@ class GroupStateRead(GroupSyncRead):
         self.last_result = False
         return COMM_RX_TIMEOUT
 
+    def read_again(self) -> int:
+        """Listen once more, without sending, for the reply to the instruction just sent.
+
+        For a Fast Sync Read whose reply was an earlier instruction's, late: the reply
+        to this one is on its way behind it, and sending again would leave the host
+        one reply behind for good. Returns the SDK result, as :meth:`read`.
+        """
+        port = self.port
+        self.reply, self.n_valid, self._received = b"", 0, None
+        start_ms = port.getCurrentTime()
+        buf, start = port.receive(self._head, self.reply_length, start_ms + self.capped_timeout_ms,
+                                  2.0 * port.latency_ms + 1.0)
+        port.is_using = False
+        if start >= 0:
+            self.reply = buf[start : start + self.reply_length]
+            self.n_valid = self._intact_segments(self.reply)
+        self.last_result = self.n_valid == len(self.ids)
+        return COMM_SUCCESS if self.last_result else COMM_RX_TIMEOUT
+
     def _intact_segments(self, pkt: bytes) -> int:
         """How many leading segments of a Fast Sync Read reply are intact."""
         n, stride = len(self.ids), self.stride

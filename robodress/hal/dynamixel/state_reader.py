@@ -263,6 +263,17 @@ class StateReader:
                 if len(got):
                     fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
                     stale = len(got) - int(np.count_nonzero(fresh))
+                    if stale == len(asked) and reader.fast and not reader.missing:
+                        # An earlier read's late reply: this one's is right behind it.
+                        if self._steps is not None:
+                            self._steps.append((t0, t1, "group read", tuple(asked),
+                                                f"{len(asked)} answered, {stale} stale"))
+                        self.bus.port.is_using = False
+                        reader.read_again()
+                        t1 = self.clock()
+                        rows, got = self._decode(reader, where)
+                        fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
+                        stale = len(got) - int(np.count_nonzero(fresh))
                     got, rows = got[fresh], rows[fresh]
                     values[got], valid[got], read_at[got] = rows, True, t0
                 if not reader.missing and not stale:
