@@ -265,9 +265,9 @@ class StateReader:
                     stale = len(got) - int(np.count_nonzero(fresh))
                     if stale == len(asked) and reader.fast and not reader.missing:
                         # An earlier read's late reply: this one's is right behind it.
-                        if self._steps is not None:
-                            self._steps.append((t0, t1, "group read", tuple(asked),
-                                                f"{len(asked)} answered, {stale} stale"))
+                        self._start_trace(started, deadline, cap)
+                        self._steps.append((t0, t1, "group read", tuple(asked),
+                                            f"{len(asked)} answered, {stale} stale"))
                         self.bus.port.is_using = False
                         reader.read_again()
                         t1 = self.clock()
@@ -279,10 +279,8 @@ class StateReader:
                 if not reader.missing and not stale:
                     if len(asked) == n:  # timed from the first attempt: it may be its reply
                         self._note_latency((t1 - t_first) * 1e3)
-                elif self._steps is None:  # a failure: trace this cycle's transactions
-                    self._steps = []
-                    self.trace.append({"started": started, "deadline": deadline,
-                                       "cap_ms": cap, "steps": self._steps})
+                else:  # a failure: trace this cycle's transactions
+                    self._start_trace(started, deadline, cap)
                 if self._steps is not None:
                     outcome = f"{len(asked) - len(reader.missing)} answered"
                     self._steps.append((t0, t1, "group read", tuple(asked),
@@ -328,6 +326,13 @@ class StateReader:
             log.debug("state read at %.4f: no valid data from %s", started, pending)
         return CycleRead(values, valid, started, alerts, tuple(unresponsive), newly,
                          bool(valid.all()))
+
+    def _start_trace(self, started: float, deadline: float, cap: float | None) -> None:
+        """Begin tracing this cycle's transactions (once per cycle)."""
+        if self._steps is None:
+            self._steps = []
+            self.trace.append({"started": started, "deadline": deadline, "cap_ms": cap,
+                               "steps": self._steps})
 
     def _decode(self, reader: GroupStateRead, where: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(rows, their positions in q order) of the servos ``reader`` got data from."""
