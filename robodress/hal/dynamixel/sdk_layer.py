@@ -317,7 +317,6 @@ class GroupStateRead(GroupSyncRead):
         if not self.fast:
             return self._read_sync(while_waiting)
         port = self.port
-        self.reply, self.n_valid, self._received = b"", 0, None
         if self._tx is None:  # the SDK builds the instruction once; it is sent as is later
             result = self.fastSyncReadTxPacket()
             if result != COMM_SUCCESS:
@@ -328,20 +327,10 @@ class GroupStateRead(GroupSyncRead):
         sent = port.getCurrentTime()
         if while_waiting is not None:
             while_waiting()
-        # The servos answer back to back: a pause longer than the adapter's latency twice
-        # over (plus 1 ms) after the reply began means the chain stopped there.
-        buf, start = port.receive(self._head, self.reply_length, sent + self.capped_timeout_ms,
-                                  2.0 * port.latency_ms + 1.0)
-        port.is_using = False
-        if start >= 0:
-            self.reply = buf[start : start + self.reply_length]
-            self.n_valid = self._intact_segments(self.reply)
-        if self.n_valid == len(self.ids):
+        result = self._receive_reply(sent)
+        if result == COMM_SUCCESS:
             self.last_latency_ms = port.getCurrentTime() - sent
-            self.last_result = True
-            return COMM_SUCCESS
-        self.last_result = False
-        return COMM_RX_TIMEOUT
+        return result
 
     def read_again(self) -> int:
         """Listen once more, without sending, for the reply to the instruction just sent.
@@ -350,10 +339,15 @@ class GroupStateRead(GroupSyncRead):
         to this one is on its way behind it, and sending again would leave the host
         one reply behind for good. Returns the SDK result, as :meth:`read`.
         """
+        return self._receive_reply(self.port.getCurrentTime())
+
+    def _receive_reply(self, since_ms: float) -> int:
+        """Take a Fast Sync Read reply arriving within the timeout from ``since_ms``."""
         port = self.port
         self.reply, self.n_valid, self._received = b"", 0, None
-        start_ms = port.getCurrentTime()
-        buf, start = port.receive(self._head, self.reply_length, start_ms + self.capped_timeout_ms,
+        # The servos answer back to back: a pause longer than the adapter's latency twice
+        # over (plus 1 ms) after the reply began means the chain stopped there.
+        buf, start = port.receive(self._head, self.reply_length, since_ms + self.capped_timeout_ms,
                                   2.0 * port.latency_ms + 1.0)
         port.is_using = False
         if start >= 0:

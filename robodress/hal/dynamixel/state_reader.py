@@ -156,7 +156,7 @@ class StateReader:
         self._cap_age = 0
         self._floor_ms = 0.0
         self._cap_limit_ms = MAX_CAP_SHARE * 1e3 * control_dt
-        #: Failed cycles whose group reads ran out the timeout cap (each doubled it).
+        #: Failed cycles whose group reads ran out the timeout cap (each raised it to its limit).
         self.backoffs = 0
 
     def _reader(self, ids: tuple[int, ...]) -> tuple[GroupStateRead, np.ndarray]:
@@ -268,7 +268,6 @@ class StateReader:
                         self._start_trace(started, deadline, cap)
                         self._steps.append((t0, t1, "group read", tuple(asked),
                                             f"{len(asked)} answered, {stale} stale"))
-                        self.bus.port.is_using = False
                         reader.read_again()
                         t1 = self.clock()
                         rows, got = self._decode(reader, where)
