@@ -22,19 +22,20 @@ from concurrent.futures import ProcessPoolExecutor
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def _trial(args: tuple[str, int, str]) -> dict:
+def _trial(args: tuple[str, int, str] | tuple[str, int, str, bool | None]) -> dict:
     import logging
 
     import numpy as np
 
     from robodress.control.session import TrialVariation, pose_vector, run_trial
-    from robodress.control.tasks import load_task, resolve_task_path
+    from robodress.control.tasks import load_task, resolve_task_path, with_markers
     from robodress.model import MujocoKinematics, load_rig
 
     logging.disable(logging.WARNING)
-    task_name, seed, cloth_source = args
+    task_name, seed, cloth_source = args[:3]
+    markers = args[3] if len(args) > 3 else None
     path = resolve_task_path(task_name)
-    task = load_task(path)
+    task = with_markers(load_task(path), markers)
     if cloth_source != task.cloth_source:
         task = task.model_copy(update={"cloth_source": cloth_source})
     rig = load_rig(task.rig)
@@ -61,10 +62,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cloth-source", choices=["sim", "camera"], default="sim")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--quick", action="store_true", help="3 trials")
+    parser.add_argument(
+        "--markers",
+        choices=["task", "on", "off"],
+        default="task",
+        help="with --cloth-source camera: garment dots as the task says, or forced",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     trials = 3 if args.quick else args.trials
-    jobs = [(args.task, args.seed + k, args.cloth_source) for k in range(trials)]
+    markers = {"task": None, "on": True, "off": False}[args.markers]
+    jobs = [(args.task, args.seed + k, args.cloth_source, markers) for k in range(trials)]
     t0 = time.perf_counter()
     results = []
     with ProcessPoolExecutor(max_workers=min(args.workers, trials)) as pool:

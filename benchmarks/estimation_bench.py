@@ -29,21 +29,21 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 VISIBLE_TOL = 0.01  # [m] a vertex is seen when its depth matches the noiseless render
 
 
-def _error_trial(args: tuple[str, int, bool]) -> dict:
+def _error_trial(args: tuple[str, int, bool, bool | None]) -> dict:
     """One camera trial; per-frame errors against the ground truth."""
     import logging
 
     import numpy as np
 
     from robodress.control.session import TrialVariation, pose_vector, run_trial
-    from robodress.control.tasks import load_task, resolve_task_path
+    from robodress.control.tasks import load_task, resolve_task_path, with_markers
     from robodress.model import MujocoKinematics, load_rig
     from robodress.perception.visibility import visible_vertices
 
     logging.disable(logging.WARNING)
-    task_name, seed, quick = args
+    task_name, seed, quick, markers = args
     path = resolve_task_path(task_name)
-    task = load_task(path).model_copy(update={"cloth_source": "camera"})
+    task = with_markers(load_task(path), markers).model_copy(update={"cloth_source": "camera"})
     if quick:  # approach and align only: the part that uses the estimate
         task = task.model_copy(update={"actions": task.actions[:2]})
     rig = load_rig(task.rig)
@@ -74,6 +74,7 @@ def _error_trial(args: tuple[str, int, bool]) -> dict:
                 "n_seen": int(seen.sum()),
                 "ms": estimate.timings["total"],
                 "prior_ms": estimate.timings.get("prior", 0.0),
+                "markers_ms": estimate.timings.get("markers", 0.0),
                 "points": estimate.n_points,
                 "stamp": float(frame.stamp),
             }
@@ -122,11 +123,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--quick", action="store_true", help="one approach+align run, no rates")
+    parser.add_argument(
+        "--markers",
+        choices=["task", "on", "off"],
+        default="task",
+        help="dots on the garment seen in the colour image: as the task says, or forced",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     n_err = 1 if args.quick else args.error_trials
-    jobs = [(args.task, args.seed + k, args.quick) for k in range(n_err)]
+    markers = {"task": None, "on": True, "off": False}[args.markers]
+    jobs = [(args.task, args.seed + k, args.quick, markers) for k in range(n_err)]
     with ProcessPoolExecutor(max_workers=min(args.workers, n_err)) as pool:
         runs = list(pool.map(_error_trial, jobs))
     frames = [f for r in runs for f in r["frames"] if f["ok"]]
@@ -137,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     seen = [f["err_seen"] for f in frames if f["err_seen"] is not None]
     summary: dict = {
         "task": args.task,
+        "markers": args.markers,
         "error_trials": n_err,
         "frames": len(frames),
         "rejected_frames": rejected,
@@ -147,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         "frame_ms_p95": sorted(f["ms"] for f in frames)[int(0.95 * (len(frames) - 1))],
         "prior_ms_median": statistics.median(f["prior_ms"] for f in frames),
         "frame_with_prior_ms_median": statistics.median(f["ms"] + f["prior_ms"] for f in frames),
+        "markers_ms_median": statistics.median(f["markers_ms"] for f in frames),
         "median_cloth_points": statistics.median(f["points"] for f in frames),
     }
     for r in runs:
@@ -169,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         from dressing_eval import _trial  # noqa: PLC0415
 
         for source in ("camera", "sim"):
-            jobs = [(args.task, args.seed + k, source) for k in range(args.trials)]
+            jobs = [(args.task, args.seed + k, source, markers) for k in range(args.trials)]
             with ProcessPoolExecutor(max_workers=min(args.workers, args.trials)) as pool:
                 results = list(pool.map(_trial, jobs))
             rate = sum(r["success"] for r in results) / args.trials

@@ -33,6 +33,7 @@ from robodress.model import MujocoKinematics
 from robodress.perception.camera import CameraSource, DepthFrame
 from robodress.perception.cloth_prior import ClothPrior
 from robodress.perception.estimator import ClothEstimator, Estimate
+from robodress.perception.markers import MarkerLayout, marker_layout
 
 log = logging.getLogger(__name__)
 
@@ -160,7 +161,9 @@ class CameraClothFeed:
         from robodress.perception.estimator import EstimatorSettings  # noqa: PLC0415
 
         settings = EstimatorSettings(stride=spec.stride, grip_follow=spec.grip_follow)
-        estimator = ClothEstimator(scene.garment, start_vertices, settings, stamp=stamp)
+        estimator = ClothEstimator(
+            scene.garment, start_vertices, settings, stamp, garment_markers(spec, scene.garment)
+        )
         prior = None
         if spec.prior_vertices:
             if q is None:
@@ -401,7 +404,10 @@ def twin_cloth_feed(
     """
     from robodress.perception.noise import NoisyCamera, OakNoise  # noqa: PLC0415
 
-    camera: CameraSource = backend.depth_camera(mode=task_camera.render)
+    markers = garment_markers(task_camera, backend.scene.garment)
+    render = "cpu" if markers is not None else task_camera.render
+    scale = task_camera.markers.image_scale if markers is not None else 1
+    camera: CameraSource = backend.depth_camera(mode=render, markers=markers, image_scale=scale)
     if task_camera.noise:
         camera = NoisyCamera(camera, OakNoise(), rng)
     start = backend.cloth_observation()
@@ -419,6 +425,19 @@ def twin_cloth_feed(
         nominal=nominal,
         on_frame=hook,
     )
+
+
+def garment_markers(spec: Any, garment: Any) -> MarkerLayout | None:
+    """The dot layout a task's camera spec asks for on ``garment``, or None.
+
+    Args:
+        spec: The task's :class:`~robodress.control.tasks.CameraSpec`.
+        garment: The template (:class:`~robodress.cloth.garment.Garment`).
+    """
+    m = spec.markers
+    if m is None:
+        return None
+    return marker_layout(garment.vertices, m.spacing, m.radius, m.colours)
 
 
 def scene_prior(

@@ -161,6 +161,30 @@ class SuccessSpec(_Strict):
     require_crossing: bool = True
 
 
+class MarkerSpec(_Strict):
+    """Coloured dots on the garment, seen in the camera's colour image.
+
+    Depth places the cloth's surface but not its slide along itself; each dot seen
+    pins its vertex (see :mod:`robodress.perception.markers`). The twin paints them on
+    its garment; on a real rig, put dots of the palette's colours at the layout's vertices.
+    """
+
+    spacing: float = Field(0.04, gt=0.0, le=0.5, description="[m] largest distance to a dot")
+    radius: float = Field(0.015, gt=0.0, le=0.1, description="[m] radius of a dot")
+    colours: int = Field(6, ge=1, le=6, description="colours of the palette used")
+    image_scale: int = Field(
+        1, ge=1, le=4, description="twin only: colour pixels per depth pixel along a row"
+    )
+
+    @model_validator(mode="after")
+    def _dots_do_not_touch(self) -> MarkerSpec:
+        if self.radius >= self.spacing / 2:
+            raise ValueError(
+                f"radius {self.radius} m must be under half the spacing {self.spacing} m"
+            )
+        return self
+
+
 class CameraSpec(_Strict):
     """The depth camera that feeds alignment when ``cloth_source`` is ``camera``."""
 
@@ -190,12 +214,26 @@ class CameraSpec(_Strict):
     prior_gain: float = Field(
         1.0, ge=0.0, le=1.0, description="share of the gap between the prior and each fit closed"
     )
+    markers: MarkerSpec | None = Field(
+        None, description="dots on the garment that the colour image shows (None: depth only)"
+    )
 
     @model_validator(mode="after")
     def _prior_is_big_enough(self) -> CameraSpec:
         if 0 < self.prior_vertices < 30:
             raise ValueError(f"prior_vertices must be 0 (off) or >= 30, got {self.prior_vertices}")
         return self
+
+
+def with_markers(task: Task, markers: bool | None) -> Task:
+    """``task`` with its camera's garment dots on (its own or the default layout) or off.
+
+    None leaves the task as it is; benchmarks compare both on one task.
+    """
+    if markers is None or (markers and task.camera.markers is not None):
+        return task
+    spec = MarkerSpec() if markers else None
+    return task.model_copy(update={"camera": task.camera.model_copy(update={"markers": spec})})
 
 
 class Task(_Strict):

@@ -31,7 +31,9 @@ class DepthFrame:
         T_world_camera: Pose of the optical frame in the world, shape (4, 4).
         stamp: Time of the exposure on the source's clock [s].
         frame_id: Name of the camera (the optical frame).
-        image: Optional colour image, shape (h, w, 3) uint8, registered to the depth.
+        image: Optional colour image registered to the depth, uint8, shape (h, w, 3) or
+            an integer multiple of it (s h, s w, 3): depth pixel (v, u) covers image
+            pixels s v .. s v + s - 1 (and the same columns). See :meth:`image_scale`.
     """
 
     depth: np.ndarray
@@ -48,13 +50,29 @@ class DepthFrame:
             raise ConfigError(None, "depth", f"float metres or uint16 mm, got {self.depth.dtype}")
         if np.asarray(self.K).shape != (3, 3) or np.asarray(self.T_world_camera).shape != (4, 4):
             raise ConfigError(None, "K/T_world_camera", "K must be 3x3 and T_world_camera 4x4")
-        if self.image is not None and self.image.shape[:2] != self.depth.shape:
-            raise ConfigError(None, "image", "colour image and depth must have the same size")
+        if self.image is not None:
+            h, w = self.depth.shape
+            ih, iw = self.image.shape[:2]
+            if self.image.ndim != 3 or ih % h or iw % w or ih // h != iw // w or ih < h:
+                raise ConfigError(
+                    None,
+                    "image",
+                    f"colour image {self.image.shape} must be (s h, s w, 3) for depth {(h, w)}",
+                )
 
     @property
     def shape(self) -> tuple[int, int]:
         """(height, width) [px]."""
         return self.depth.shape  # type: ignore[return-value]
+
+    @property
+    def image_scale(self) -> int:
+        """Colour pixels per depth pixel along a row (1 without an image)."""
+        return 1 if self.image is None else self.image.shape[0] // self.depth.shape[0]
+
+    def image_K(self) -> np.ndarray:
+        """Intrinsics of the colour image (``K`` scaled by :attr:`image_scale`)."""
+        return scaled_intrinsics(self.K, self.image_scale)
 
     def depth_m(self) -> np.ndarray:
         """Depth in metres (float64), 0 where there is no measurement. Shape (h, w)."""
@@ -108,6 +126,18 @@ def intrinsics_from_fovy(width: int, height: int, fovy_deg: float) -> np.ndarray
         raise ConfigError(None, "camera", f"bad size {width}x{height} or fovy {fovy_deg}")
     f = 0.5 * height / np.tan(np.radians(fovy_deg) / 2.0)
     return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+def scaled_intrinsics(K: np.ndarray, scale: int) -> np.ndarray:
+    """K of the same camera at ``scale`` times the pixels per row and column.
+
+    Pixel centres sit at integers, so a principal point c becomes ``(c + 0.5) s - 0.5``.
+    """
+    out = np.array(K, dtype=float)
+    if scale != 1:
+        out[:2, :2] *= scale
+        out[:2, 2] = (out[:2, 2] + 0.5) * scale - 0.5
+    return out
 
 
 def pixel_rays(K: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -28,10 +28,11 @@ from robodress.cloth.garment import Garment
 from robodress.errors import ConfigError, RobodressError, UnknownNameError
 from robodress.hal.base import ClothObservation
 from robodress.perception.camera import DepthFrame
+from robodress.perception.markers import MarkerLayout, detect_markers, match_markers
 from robodress.perception.pointcloud import check_frame, frame_cloud
 from robodress.perception.registration import RegistrationSettings, TemplateRegistration
 from robodress.perception.segmentation import Capsule, segment_cloth
-from robodress.perception.visibility import CameraView, empty_pixels
+from robodress.perception.visibility import CameraView, empty_pixels, project
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +81,10 @@ class EstimatorSettings:
         max_prediction: Largest predicted step of a vertex [m].
         hole_px: Pixels without depth within this of a measurement are holes (stereo
             edges, grazing surfaces), not empty space [px].
+        marker_gate: A detected dot is its colour's nearest dot in the warm start if
+            that is within this share of the layout's same-colour separation.
+        marker_occlusion_tol: A dot whose predicted place is behind the measured depth by
+            more than this is hidden: no detection is matched to it [m].
         grip_follow: Length [m] over which the cloth follows a moving grip in the warm
             start: between frames each vertex moves by the grip's translation times
             ``exp(-d / grip_follow)``, ``d`` its rest-shape distance from the gripped
@@ -99,6 +104,8 @@ class EstimatorSettings:
     prediction: float = 0.0
     max_prediction: float = 0.03
     hole_px: int = 3
+    marker_gate: float = 0.45
+    marker_occlusion_tol: float = 0.012
     grip_follow: float = 0.0
 
     def __post_init__(self) -> None:
@@ -149,6 +156,9 @@ class ClothEstimator:
             (the task's initial pose, e.g. the settled scene).
         settings: See :class:`EstimatorSettings`.
         stamp: Time ``initial_vertices`` describe [s].
+        markers: Dots on the garment (:mod:`robodress.perception.markers`): in frames
+            with a colour image, each dot seen pins its vertex, which depth alone cannot
+            place along the cloth's surface. None: depth only.
     """
 
     def __init__(
@@ -157,8 +167,10 @@ class ClothEstimator:
         initial_vertices: np.ndarray,
         settings: EstimatorSettings | None = None,
         stamp: float = 0.0,
+        markers: MarkerLayout | None = None,
     ) -> None:
         self.garment = garment
+        self.markers = markers
         self.settings = settings or EstimatorSettings()
         v = np.asarray(initial_vertices, dtype=float)
         if v.shape != (garment.n_vertices, 3) or not np.all(np.isfinite(v)):
@@ -179,6 +191,7 @@ class ClothEstimator:
         self._shape = self.settings.expected_shape
         self._grips: dict[str, _Grip] = {}
         self._velocity = np.zeros_like(self.vertices)  # [m/s]
+        self.last_dots = (0, 0)  # dots found and matched in the last frame
 
     # --- grips ---------------------------------------------------------------------------
     def grip(
@@ -243,6 +256,7 @@ class ClothEstimator:
         occluders: Sequence[Capsule],
         body_poses: Mapping[str, np.ndarray],
         motion: np.ndarray | None = None,
+        tracks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> Estimate:
         """Fit the garment to one frame.
 
@@ -253,6 +267,8 @@ class ClothEstimator:
             motion: The cloth's predicted motion since the last accepted frame [m],
                 shape (n, 3) (e.g. :meth:`~robodress.perception.cloth_prior.ClothPrior.motion`);
                 it replaces ``grip_follow``'s in the warm start.
+            tracks: Vertices seen in the image: (ids, world targets [m], weights), see
+                :meth:`~robodress.perception.registration.TemplateRegistration.fit`.
 
         Returns:
             The estimate; ``ok`` False (and the held estimate) for a rejected frame.
@@ -310,9 +326,12 @@ class ClothEstimator:
                     f"motion must be finite {self.vertices.shape} displacements, "
                     f"got shape {carried.shape}"
                 )
-        fit = self.registration.fit(
-            self._predict(frame.stamp) + carried, cloud, view, pins, limbs
-        )
+        start = self._predict(frame.stamp) + carried
+        t_dots = time.perf_counter()
+        if tracks is None and self.markers is not None and frame.image is not None:
+            tracks = self._dot_tracks(frame, start, view)
+        t_dots = time.perf_counter() - t_dots
+        fit = self.registration.fit(start, cloud, view, pins, limbs, tracks)
         t3 = time.perf_counter()
         dt = frame.stamp - self.stamp
         if dt > 0:
@@ -327,9 +346,31 @@ class ClothEstimator:
             "registration": (t3 - t2) * 1e3,
             "total": (t3 - t0) * 1e3,
         }
+        if self.markers is not None:
+            timings["markers"] = t_dots * 1e3
         return Estimate(
             fit.vertices.copy(), fit.confidence.copy(), self.stamp, True, note, len(cloud), timings
         )
+
+    def _dot_tracks(
+        self, frame: DepthFrame, predicted: np.ndarray, view: CameraView
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Tracks of the dots seen in ``frame``: each matched to its vertex near ``predicted``.
+
+        Only dots the prediction does not put behind a nearer measurement (by more than
+        ``marker_occlusion_tol``) are candidates: a flattened sleeve's back layer lies a
+        centimetre or two behind its front, where the same colour may be.
+        """
+        layout = self.markers
+        assert layout is not None and frame.image is not None
+        found = detect_markers(
+            frame.image, frame.depth_m(), frame.K, frame.T_world_camera, layout.palette
+        )
+        gate = self.settings.marker_gate * layout.separation
+        visible = project(predicted[layout.vertex_ids], view, self.settings.marker_occlusion_tol)
+        ids, points = match_markers(found, layout, predicted, gate, visible[0])
+        self.last_dots = (len(found), len(ids))
+        return ids, points, np.ones(len(ids))
 
     def _predict(self, stamp: float) -> np.ndarray:
         """The warm start for a frame at ``stamp``: the estimate moved on by its velocity."""

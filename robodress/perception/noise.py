@@ -48,6 +48,8 @@ class OakNoise:
         dropout: Probability that a valid pixel loses its depth at random.
         min_depth_m: Nearer measurements are dropped [m] (0: no limit).
         max_depth_m: Farther measurements are dropped [m] (None: no limit).
+        image_sigma: Standard deviation of the colour image's pixel noise [0-255 levels]
+            (a frame without an image has none to add).
     """
 
     baseline_m: float = 0.075
@@ -59,6 +61,7 @@ class OakNoise:
     dropout: float = 0.003
     min_depth_m: float = 0.0
     max_depth_m: float | None = None
+    image_sigma: float = 4.0
 
     def __post_init__(self) -> None:
         checks = {
@@ -71,6 +74,7 @@ class OakNoise:
             "dropout": 0 <= self.dropout < 1,
             "min_depth_m": self.min_depth_m >= 0,
             "max_depth_m": self.max_depth_m is None or self.max_depth_m > self.min_depth_m,
+            "image_sigma": self.image_sigma >= 0,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -111,7 +115,11 @@ class OakNoise:
             depth = np.rint(noisy, out=noisy).astype(np.uint16)
         else:
             depth = noisy.astype(frame.depth.dtype, copy=False)
-        return dataclasses.replace(frame, depth=depth)
+        image = frame.image
+        if image is not None and self.image_sigma > 0:
+            grain = rng.standard_normal(image.shape, dtype=np.float32)
+            image = np.clip(image + grain * np.float32(self.image_sigma), 0, 255).astype(np.uint8)
+        return dataclasses.replace(frame, depth=depth, image=image)
 
     def _edges(self, z: np.ndarray, valid: np.ndarray, K: np.ndarray) -> np.ndarray:
         """Pixels within ``edge_width_px`` of a depth jump between valid neighbours."""

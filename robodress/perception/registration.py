@@ -22,7 +22,10 @@ Each call of :meth:`TemplateRegistration.fit` starts from the previous estimate 
       neighbours through the edges), limbs pulling inside vertices to their surface
       (``w_limb``), and the pins (then set exactly). An optional Laplacian smoothness
       term on the displacement (``w_smooth``) is off by default: it did not help in
-      the twin and its two-ring fill triples the factorisation.
+      the twin and its two-ring fill triples the factorisation. Image tracks
+      (``tracks``: dots on the cloth seen in the colour image, see
+      :mod:`robodress.perception.markers`) pull their vertices point to point
+      (``w_track``), in the coarse fit too.
 
 The system matrix is ``K + diag(d)``: ``K`` (edges, prior) is fixed, only the data
 weights ``d`` change, so it is refactorised once per round (``splu``, about 2 ms at 1000
@@ -101,6 +104,8 @@ class RegistrationSettings:
             stopped on a crossing of the estimated rim while the hand was still outside
             the true armhole. Camera-fed sleeve dressing, seeds 0-19: 70 % at 0.2, 75 %
             at 2, 95 % at 6 (`benchmarks/README.md`).
+        w_track: Weight of an image track's pull on its vertex (point to point, in
+            the coarse fit too: a dot moves its whole neighbourhood along the cloth).
     """
 
     iterations: int = 2
@@ -125,6 +130,7 @@ class RegistrationSettings:
     inferred_confidence: float = 0.5
     clearance: float = 0.003
     w_limb: float | None = 6.0
+    w_track: float = 2.0
 
     def __post_init__(self) -> None:
         if self.iterations < 0 or self.coarse_iterations < 0:
@@ -165,6 +171,22 @@ class RegistrationResult:
     observed: np.ndarray
     residual: float
     iterations: int
+
+
+def _tracks(
+    tracks: tuple[np.ndarray, np.ndarray, np.ndarray] | None, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Image tracks as (ids (t,), targets (t, 3), weights (t,)), checked; empty for None."""
+    if tracks is None or len(tracks[0]) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0)
+    ids = np.asarray(tracks[0], dtype=np.int64).reshape(-1)
+    pos = np.asarray(tracks[1], dtype=float).reshape(-1, 3)
+    w = np.asarray(tracks[2], dtype=float).reshape(-1)
+    if not len(ids) == len(pos) == len(w) or ids.min() < 0 or ids.max() >= n:
+        raise ValueError(f"tracks need matching ids, targets and weights of vertices < {n}")
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(w)) and np.all(w >= 0)):
+        raise ValueError("track targets must be finite and weights finite and >= 0")
+    return ids, pos, w
 
 
 def vertex_normals(
@@ -307,6 +329,7 @@ class TemplateRegistration:
         view: CameraView | None = None,
         pins: tuple[np.ndarray, np.ndarray] | None = None,
         capsules: Sequence[Capsule] = (),
+        tracks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> RegistrationResult:
         """Fit the template to a cloud, starting from the previous estimate.
 
@@ -317,6 +340,9 @@ class TemplateRegistration:
                 every vertex as visible.
             pins: (vertex ids (p,), world positions (p, 3) [m]) held exactly, or None.
             capsules: Limbs (p0, p1, radius) the cloth must stay outside [m].
+            tracks: (vertex ids (t,), world targets (t, 3) [m], weights (t,)): where
+                image tracking saw these vertices (point-to-point: the one term that
+                holds the cloth's slide along its own surface), or None.
 
         Returns:
             The fitted vertices, confidence and observed mask.
@@ -332,9 +358,10 @@ class TemplateRegistration:
             pin_ids = np.asarray(pins[0], dtype=np.int64)
             pin_pos = np.asarray(pins[1], dtype=float).reshape(-1, 3)
             X[pin_ids] = pin_pos
+        track_ids, track_pos, track_w = _tracks(tracks, self.n)
         if tree is not None:
             for _ in range(s.coarse_iterations):
-                X = self._coarse_step(X, cloud, tree, view, pin_ids, pin_pos)
+                X = self._coarse_step(X, cloud, tree, view, pin_ids, pin_pos, tracks)
         X_coarse = X.copy()
         base = self.LtL @ X_coarse  # the smoothness term acts on X - X_coarse
         gates = np.linspace(max(s.gate_first, s.gate), s.gate, s.iterations)
@@ -355,6 +382,9 @@ class TemplateRegistration:
                 inside = np.any(out != X, axis=1)
                 d[inside] += s.w_limb
                 rhs[inside] += s.w_limb * out[inside]
+            if len(track_ids):
+                np.add.at(d, track_ids, s.w_track * track_w)
+                np.add.at(rhs, track_ids, (s.w_track * track_w)[:, None] * track_pos)
             if len(pin_ids):
                 d[pin_ids] += s.w_pin
                 rhs[pin_ids] += s.w_pin * pin_pos
@@ -367,7 +397,7 @@ class TemplateRegistration:
             free = np.ones(self.n, dtype=bool)
             free[pin_ids] = False
             X[free] = push_out_of_capsules(X[free], capsules, s.clearance)
-        return self._result(X, cloud, tree, view, pin_ids)
+        return self._result(X, cloud, tree, view, np.r_[pin_ids, track_ids])
 
     def _edge_targets(self, X: np.ndarray) -> np.ndarray:
         """Edge local step: each edge's current direction at its rest length. (k, 3)."""
@@ -429,6 +459,7 @@ class TemplateRegistration:
         view: CameraView | None,
         pin_ids: np.ndarray,
         pin_pos: np.ndarray,
+        tracks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """One point-to-plane fit of the node translations; returns the moved vertices."""
         s = self.settings
@@ -439,9 +470,15 @@ class TemplateRegistration:
             normals[:, :, None] * normals[:, None, :] + s.coarse_tangential * np.eye(3)
         )
         r = np.where(W[:, None] > 0, P - X, 0.0)
+        Mr = np.einsum("iab,ib->ia", M, r)
+        track_ids, track_pos, track_w = _tracks(tracks, self.n)
+        if len(track_ids):  # point-to-point: w I on the block, w (target - x) on the right
+            wt = s.w_track * track_w
+            np.add.at(M, track_ids, wt[:, None, None] * np.eye(3))
+            np.add.at(Mr, track_ids, wt[:, None] * (track_pos - X[track_ids]))
         M[pin_ids] = s.w_pin * np.eye(3)
-        r[pin_ids] = pin_pos - X[pin_ids]
-        b = self.B3t @ np.einsum("iab,ib->ia", M, r).reshape(-1)
+        Mr[pin_ids] = s.w_pin * (pin_pos - X[pin_ids])
+        b = self.B3t @ Mr.reshape(-1)
         A = (self.B3t @ _block_diag3(M) @ self.B3).toarray() + self._node_reg
         c = sla.splu(sp.csc_matrix(A)).solve(b)  # SuperLU: no BLAS threads to contend
         out = X + (self.B @ c.reshape(-1, 3))
@@ -461,8 +498,9 @@ class TemplateRegistration:
         cloud: np.ndarray,
         tree: cKDTree | None,
         view: CameraView | None,
-        pin_ids: np.ndarray,
+        known_ids: np.ndarray,
     ) -> RegistrationResult:
+        """Confidence: 1 where observed, pinned or tracked, fading over three rings."""
         s = self.settings
         observed = np.zeros(self.n, dtype=bool)
         residual = float("nan")
@@ -475,7 +513,7 @@ class TemplateRegistration:
             rd, _ = cKDTree(X).query(cloud)
             residual = float(np.median(rd))
         known = observed.astype(float)
-        known[pin_ids] = 1.0
+        known[known_ids] = 1.0
         spread = known
         for _ in range(3):
             spread = np.maximum(spread, self._neighbour_mean @ spread)

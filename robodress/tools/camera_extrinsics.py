@@ -511,7 +511,7 @@ def run_hardware(args: argparse.Namespace, say: Callable[[str], None]) -> dict[s
         frame = camera.read()
         if frame.image is None:
             raise HardwareError("the OAK gave no colour image")
-        return frame.image, frame.K
+        return frame.image, frame.image_K()
 
     with camera, backend:
         q0 = backend.read_state().q

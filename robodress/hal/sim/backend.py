@@ -23,10 +23,11 @@ import numpy as np
 
 from robodress.cloth.two_layer import TwoLayerMesh
 from robodress.hal.base import Backend, ClothObservation, JointState
-from robodress.hal.sim.camera import SimDepthCamera
+from robodress.hal.sim.camera import GarmentPaint, SimDepthCamera
 from robodress.hal.sim.contacts import ClothContacts, cloth_contacts
 from robodress.hal.sim.health import HealthMonitor
 from robodress.hal.sim.scene import SimScene
+from robodress.perception.markers import MarkerLayout
 
 log = logging.getLogger(__name__)
 
@@ -199,6 +200,8 @@ class SimBackend(Backend):
         height: int | None = None,
         mode: str = "auto",
         uint16: bool = False,
+        markers: MarkerLayout | None = None,
+        image_scale: int = 1,
     ) -> SimDepthCamera:
         """The scene's depth camera on this backend's live state (see :class:`SimDepthCamera`).
 
@@ -208,8 +211,16 @@ class SimBackend(Backend):
             height: Image height [px] (default: the scene's).
             mode: ``"auto"`` (GL when available), ``"gl"`` or ``"cpu"``.
             uint16: Depth as uint16 millimetres instead of float metres.
+            markers: Dots on the garment (template vertex order): the frames then carry
+                a colour image showing them (the CPU renderer only).
+            image_scale: The colour image's pixels per depth pixel along a row.
         """
         p = self.scene.params
+        paint = None
+        if markers is not None:
+            paint = GarmentPaint(
+                self.scene.flex_id, self.scene.garment.vertices, markers, int(image_scale)
+            )
         return SimDepthCamera(
             self.model,
             self.data,
@@ -218,6 +229,7 @@ class SimBackend(Backend):
             height or p.camera_height,
             mode=mode,
             uint16=uint16,
+            paint=paint,
         )
 
     def _pace(self) -> None:

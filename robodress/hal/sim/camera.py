@@ -11,14 +11,17 @@ it falls back. MuJoCo's ray casts pass through flexes in 4.0.1, so they are not 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from scipy.spatial import cKDTree
 
 from robodress.errors import ConfigError, DependencyError
 from robodress.hal.sim.gl import OffscreenRenderer
-from robodress.hal.sim.raster import render_depth
-from robodress.perception.camera import DepthFrame, intrinsics_from_fovy
+from robodress.hal.sim.raster import rasterize_surface, render_depth, to_optical
+from robodress.perception.camera import DepthFrame, intrinsics_from_fovy, scaled_intrinsics
+from robodress.perception.markers import MarkerLayout
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +42,30 @@ def flex_meshes(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[np.nda
         faces = model.flex_elem[dadr : dadr + 3 * enum].reshape(enum, 3)
         out.append((data.flexvert_xpos[vadr : vadr + vnum].copy(), faces.astype(np.int64)))
     return out
+
+
+#: Colours of the twin's colour image (RGB): the cloth, the rest of the scene, nothing.
+CLOTH_RGB = (215, 210, 200)
+SCENE_RGB = (110, 105, 100)
+EMPTY_RGB = (40, 40, 45)
+
+
+@dataclass(frozen=True)
+class GarmentPaint:
+    """Dots painted on the twin's garment, for its camera's colour image.
+
+    Attributes:
+        flex_id: The garment's flex.
+        rest: The garment's rest shape [m], shape (n, 3), flex vertex order.
+        layout: The dots (centred on template vertices of the same order).
+        scale: Colour pixels per depth pixel along a row (a colour camera finer than
+            the depth, as an OAK's is).
+    """
+
+    flex_id: int
+    rest: np.ndarray
+    layout: MarkerLayout
+    scale: int = 1
 
 
 def collision_capsules(
@@ -73,6 +100,7 @@ class SimDepthCamera:
         max_depth: Farther surfaces read as 0 [m].
         capsule_groups: Geom groups the CPU path draws (1 = the collision class).
         uint16: Give depth as uint16 millimetres (as depthai does) instead of float metres.
+        paint: Dots on the garment: frames then carry a colour image (CPU path only).
     """
 
     def __init__(
@@ -86,6 +114,7 @@ class SimDepthCamera:
         max_depth: float = 4.0,
         capsule_groups: tuple[int, ...] = (1,),
         uint16: bool = False,
+        paint: GarmentPaint | None = None,
     ) -> None:
         if mode not in MODES:
             raise ConfigError(None, "camera.mode", f"unknown mode {mode!r}", MODES)
@@ -101,7 +130,12 @@ class SimDepthCamera:
         self.uint16 = uint16
         self.K = intrinsics_from_fovy(self.width, self.height, float(model.cam_fovy[self.cam_id]))
         self._renderer: OffscreenRenderer | None = None
-        self.mode = self._choose(mode)
+        if paint is not None and mode == "gl":
+            raise ConfigError(None, "camera.render", "a painted garment needs the cpu renderer")
+        self.paint = paint
+        self.mode = "cpu" if paint is not None else self._choose(mode)
+        if paint is not None:
+            self._dots = cKDTree(paint.rest[paint.layout.vertex_ids])
 
     def _choose(self, mode: str) -> str:
         if mode == "cpu":
@@ -132,10 +166,42 @@ class SimDepthCamera:
             meshes = flex_meshes(self.model, self.data)
             caps = collision_capsules(self.model, self.data, self.capsule_groups)
             z = render_depth(self.K, T, self.width, self.height, meshes, caps, self.max_depth)
-        frame = DepthFrame(z, self.K.copy(), T, float(self.data.time), self.frame_id)
+        image = None if self.paint is None else self._image(T, z)
+        frame = DepthFrame(z, self.K.copy(), T, float(self.data.time), self.frame_id, image)
         if self.uint16:
             frame = DepthFrame(frame.depth_mm(), frame.K, T, frame.stamp, self.frame_id)
         return frame
+
+    def _image(self, T: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """The colour image registered to ``depth``: plain cloth with its dots, a grey scene."""
+        paint = self.paint
+        assert paint is not None
+        f = paint.flex_id
+        vadr, vnum = int(self.model.flex_vertadr[f]), int(self.model.flex_vertnum[f])
+        enum, dadr = int(self.model.flex_elemnum[f]), int(self.model.flex_elemdataadr[f])
+        faces = self.model.flex_elem[dadr : dadr + 3 * enum].reshape(enum, 3).astype(np.int64)
+        verts = self.data.flexvert_xpos[vadr : vadr + vnum]
+        s = paint.scale
+        K = scaled_intrinsics(self.K, s)
+        zc, face, bary = rasterize_surface(
+            s * self.height, s * self.width, K, to_optical(verts, T), faces
+        )
+        if s > 1:  # the scene's depth at the colour pixels (nearest depth pixel)
+            depth = np.repeat(np.repeat(depth, s, axis=0), s, axis=1)
+        image = np.empty((s * self.height, s * self.width, 3), dtype=np.uint8)
+        image[:] = EMPTY_RGB
+        image[depth > 0] = SCENE_RGB
+        # not behind a limb (the depth pixel's tolerance covers its s x s colour pixels)
+        cloth = (face >= 0) & (depth > 0) & (zc <= depth + (1e-4 if s == 1 else 0.01))
+        image[cloth] = CLOTH_RGB
+        on = np.flatnonzero(cloth.reshape(-1))
+        tri = faces[face.reshape(-1)[on]]
+        rest = np.einsum("pk,pkc->pc", bary.reshape(-1, 3)[on], paint.rest[tri])
+        dist, dot = self._dots.query(rest, distance_upper_bound=paint.layout.radius)
+        hit = np.isfinite(dist)
+        colours = paint.layout.palette[paint.layout.colours[dot[hit]]]
+        image.reshape(-1, 3)[on[hit]] = colours
+        return image
 
     def close(self) -> None:
         """Free the GL context, if any."""

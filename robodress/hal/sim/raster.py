@@ -36,11 +36,62 @@ def rasterize_triangles(
         faces: Triangles, shape (m, 3); both sides are visible.
     """
     h, w = depth.shape
+    frag = _fragments(h, w, K, vertices_cam, faces)
+    if frag is not None:
+        _, px, py, z, _ = frag
+        np.minimum.at(depth.reshape(-1), py * w + px, z)
+
+
+def rasterize_surface(
+    height: int, width: int, K: np.ndarray, vertices_cam: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nearest triangle at every pixel and where on it the pixel's ray lands.
+
+    Args:
+        height: Image height [px].
+        width: Image width [px].
+        K: Intrinsics, shape (3, 3).
+        vertices_cam: Vertices in the optical frame [m], shape (n, 3).
+        faces: Triangles, shape (m, 3).
+
+    Returns:
+        depth: Nearest depth [m], shape (h, w), ``inf`` where no triangle is.
+        face: Index of the nearest triangle, shape (h, w), -1 where none is.
+        bary: Barycentric weights of the pixel's point on it, shape (h, w, 3).
+    """
+    depth = np.full((height, width), np.inf)
+    face = np.full((height, width), -1, dtype=np.int64)
+    bary = np.zeros((height, width, 3))
+    frag = _fragments(height, width, K, vertices_cam, faces)
+    if frag is None:
+        return depth, face, bary
+    f_id, px, py, z, b = frag
+    pix = py * width + px
+    order = np.lexsort((z, pix))  # by pixel, nearest first
+    first = order[np.r_[True, pix[order][1:] != pix[order][:-1]]]
+    first = first[np.isfinite(z[first])]
+    depth.reshape(-1)[pix[first]] = z[first]
+    face.reshape(-1)[pix[first]] = f_id[first]
+    bary.reshape(-1, 3)[pix[first]] = b[first]
+    return depth, face, bary
+
+
+def _fragments(
+    h: int, w: int, K: np.ndarray, vertices_cam: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Every (triangle, pixel) pair whose pixel centre the triangle covers.
+
+    Returns:
+        (face index (k,), px (k,), py (k,), depth z (k,) [m] (inf behind the near
+        plane), barycentric weights (k, 3)), or None when no triangle covers a pixel.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
     tri = vertices_cam[faces]  # (m, 3, 3)
     keep = np.all(tri[:, :, 2] > NEAR, axis=1)
+    f_idx = np.flatnonzero(keep)
     tri = tri[keep]
     if len(tri) == 0:
-        return
+        return None
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     u = fx * tri[:, :, 0] / tri[:, :, 2] + cx
     v = fy * tri[:, :, 1] / tri[:, :, 2] + cy
@@ -51,15 +102,17 @@ def rasterize_triangles(
     bw, bh = u1 - u0 + 1, v1 - v0 + 1
     visible = (bw > 0) & (bh > 0)
     if not visible.any():
-        return
-    tri, u, v, u0, v0, bw, bh = (a[visible] for a in (tri, u, v, u0, v0, bw, bh))
+        return None
+    f_idx, tri, u, v, u0, v0, bw, bh = (a[visible] for a in (f_idx, tri, u, v, u0, v0, bw, bh))
     counts = bw * bh
     total = int(counts.sum())
     if total > MAX_CANDIDATES:
         order = np.argsort(counts)
         keep_n = int(np.searchsorted(np.cumsum(counts[order]), MAX_CANDIDATES))
         sel = order[:keep_n]
-        tri, u, v, u0, v0, bw, bh, counts = (a[sel] for a in (tri, u, v, u0, v0, bw, bh, counts))
+        f_idx, tri, u, v, u0, v0, bw, bh, counts = (
+            a[sel] for a in (f_idx, tri, u, v, u0, v0, bw, bh, counts)
+        )
         total = int(counts.sum())
     t_id = np.repeat(np.arange(len(tri)), counts)
     start = np.repeat(np.cumsum(counts) - counts, counts)
@@ -74,8 +127,9 @@ def rasterize_triangles(
     e0, e1, e2 = e
     inside = ((e0 >= 0) & (e1 >= 0) & (e2 >= 0)) | ((e0 <= 0) & (e1 <= 0) & (e2 <= 0))
     t_id, px, py = t_id[inside], px[inside], py[inside]
+    e0, e1, e2 = e0[inside], e1[inside], e2[inside]
     if len(t_id) == 0:
-        return
+        return None
     # exact depth: the pixel ray (z = 1) meets the triangle's plane
     p0 = tri[:, 0]
     n = np.cross(tri[:, 1] - p0, tri[:, 2] - p0)
@@ -85,7 +139,12 @@ def rasterize_triangles(
     ok = np.abs(denom) > 1e-12
     z = np.where(ok, num / np.where(ok, denom, 1.0), np.inf)
     z = np.where(z > NEAR, z, np.inf)
-    np.minimum.at(depth.reshape(-1), py * w + px, z)
+    # barycentrics of the 3-D point (perspective-correct): the edge function opposite a
+    # corner, over the triangle's, weighted by 1 / z at the corners
+    opposite = np.stack([e1, e2, e0], axis=1) / tri[t_id, :, 2]
+    total_w = opposite.sum(axis=1, keepdims=True)
+    bary = opposite / np.where(np.abs(total_w) > 1e-12, total_w, 1.0)
+    return f_idx[t_id], px, py, z, bary
 
 
 def raycast_capsules(
