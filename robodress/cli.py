@@ -90,6 +90,17 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_dots(args: argparse.Namespace) -> int:
+    from robodress.tools.dots import task_layout, write_layout
+
+    garment, layout, asked = task_layout(args.task)
+    out = Path(args.out or f"dots-{Path(args.task).stem}")
+    table, picture = write_layout(garment, layout, out)
+    note = "" if asked else " (the task's camera has no markers: the default layout)"
+    print(f"{layout.n_markers} dots{note}: {picture}, {table}")
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from robodress.control.hil import main_run
 
@@ -136,6 +147,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_run_arguments(run)
     run.set_defaults(func=_cmd_run)
+
+    dots = sub.add_parser("dots", help="where to put a task's garment dots (plot and table)")
+    dots.add_argument("task", nargs="?", default="sleeve", help="a shipped task or a task file")
+    dots.add_argument("--out", help="folder for dots.png and dots.csv (default: ./dots-<task>)")
+    dots.set_defaults(func=_cmd_dots)
 
     replay = sub.add_parser("replay", help="replay a run folder in the twin (viewer or video)")
     replay.add_argument("run", help="a run folder (with ticks.jsonl and summary.json)")

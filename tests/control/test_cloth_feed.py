@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from robodress.control.cloth_feed import twin_cloth_feed
-from robodress.control.tasks import CameraSpec
+from robodress.control.tasks import CameraSpec, MarkerSpec
 from robodress.hal.sim import SceneParams, SimBackend, build_scene
 from robodress.model import MujocoKinematics
 from robodress.perception.estimator import StaleEstimateError
@@ -215,3 +215,40 @@ def test_the_threaded_feed_steps_its_prior_on_the_worker_with_its_own_kinematics
     assert feed.prior.gripping == ["l_clamp"]
     assert feed.prior.stamp - t0 > 4 / 30 - feed.prior.dt  # stepped along with the frames
     assert np.median(np.linalg.norm(feed.last.vertices - start, axis=1)) < 0.03
+
+
+def test_the_task_cameras_dots_reach_the_image_and_pin_their_vertices(rig, scene):
+    """With ``markers`` the twin paints dots, frames carry a colour image and the fit
+    is told where the dots it matched are: they count as seen (confidence 1)."""
+    backend = SimBackend(scene)
+    with backend:
+        spec = CameraSpec(noise=True, markers=MarkerSpec(spacing=0.05, radius=0.015))
+        feed = twin_cloth_feed(spec, backend, MujocoKinematics(rig), [], np.random.default_rng(0))
+        layout = feed.estimator.markers
+        assert layout is not None and layout.n_markers > 10
+        q = backend.read_state().q.copy()
+        estimates = []
+        for _ in range(6):
+            backend.send_positions(q)
+            backend.wait_for_tick()
+            state = backend.read_state()
+            estimate = feed.tick(state.stamp, state.q, backend.gripped)
+            if estimate is not None:
+                estimates.append(estimate)
+        assert estimates and all("markers" in e.timings for e in estimates)
+        found, matched = feed.estimator.last_dots
+        assert found >= matched >= 3
+        assert feed.camera.read().image is not None
+        truth = backend.cloth_observation().vertices
+        est = feed()
+        assert np.median(np.linalg.norm(est.vertices - truth, axis=1)) < 0.02
+
+
+def test_with_markers_switches_a_tasks_dots():
+    from robodress.control.tasks import load_task, with_markers
+
+    task = load_task("sleeve")
+    on = with_markers(task, True)
+    assert on.camera.markers == MarkerSpec()
+    assert with_markers(on, False).camera.markers is None
+    assert with_markers(task, None) is task

@@ -58,6 +58,11 @@ def test_every_shipped_task_loads():
         (("poses: [above]", "poses: [below]"), "actions[1]"),
         (("scene: sleeve", "scene: sleeve\ncamera: {prior_gain: 2}"), "camera.prior_gain"),
         (("scene: sleeve", "scene: sleeve\ncamera: {prior_vertices: 10}"), "camera"),
+        (
+            ("scene: sleeve", "scene: sleeve\ncamera: {markers: {spacing: 0.04, radius: 0.03}}"),
+            "camera.markers",
+        ),
+        (("scene: sleeve", "scene: sleeve\ncamera: {markers: {colours: 9}}"), "colours"),
     ],
 )
 def test_validation_errors_name_the_file_and_field(tmp_path, edit, field):

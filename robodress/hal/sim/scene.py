@@ -111,6 +111,16 @@ class SimScene:
             raise UnknownNameError("grip", f"{effector}:{feature}", names) from None
 
 
+def scene_garment(params: SceneParams) -> Garment:
+    """The garment a scene builds from its parameters (a sleeve of their size and resolution)."""
+    return make_sleeve(
+        params.radius,
+        params.length,
+        n_vertices=params.n_vertices,
+        interior_depth=params.interior_depth,
+    )
+
+
 def build_scene(
     params: SceneParams | Mapping[str, Any] | None = None,
     *,
@@ -138,12 +148,7 @@ def build_scene(
     rig = load_rig() if rig is None else rig
     lay = layout(params.scene)
     if garment is None:
-        garment = make_sleeve(
-            params.radius,
-            params.length,
-            n_vertices=params.n_vertices,
-            interior_depth=params.interior_depth,
-        )
+        garment = scene_garment(params)
     q_start = lay.q_start if params.q_start is None else np.asarray(params.q_start, float)
     if q_start.shape != (rig.nq,):
         raise SimulationError(f"q_start must have shape ({rig.nq},), got {q_start.shape}")
