@@ -170,6 +170,12 @@ class ClothEstimator:
         markers: MarkerLayout | None = None,
     ) -> None:
         self.garment = garment
+        if markers is not None and (
+            markers.n_markers == 0 or markers.vertex_ids.max() >= garment.n_vertices
+        ):
+            raise ConfigError(
+                None, "markers", f"dots must sit on the template's {garment.n_vertices} vertices"
+            )
         self.markers = markers
         self.settings = settings or EstimatorSettings()
         v = np.asarray(initial_vertices, dtype=float)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
@@ -190,3 +192,22 @@ def test_the_twin_paints_the_dots_where_the_cloth_is(sleeve_scene):
     assert np.median(err) < 0.008
     u, v, _ = to_pixels(truth[ids], frame.K, frame.T_world_camera)
     assert np.all((u >= 0) & (u < frame.shape[1]) & (v >= 0) & (v < frame.shape[0]))
+
+
+def test_a_uint16_camera_keeps_its_colour_image(sleeve_scene):
+    layout = marker_layout(sleeve_scene.garment.vertices, 0.05, 0.015, 6)
+    with SimBackend(sleeve_scene) as backend:
+        frame = backend.depth_camera(mode="cpu", uint16=True, markers=layout, image_scale=2).read()
+    assert frame.depth.dtype == np.uint16
+    assert frame.image is not None and frame.image_scale == 2
+    with pytest.raises(ConfigError, match="cpu"):
+        backend.depth_camera(mode="gl", markers=layout)
+
+
+def test_dots_off_the_template_are_refused(sleeve):
+    from robodress.perception.estimator import ClothEstimator
+
+    layout = marker_layout(sleeve.vertices, 0.05, 0.015, 6)
+    bad = dataclasses.replace(layout, vertex_ids=layout.vertex_ids + sleeve.n_vertices)
+    with pytest.raises(ConfigError, match="markers"):
+        ClothEstimator(sleeve, sleeve.vertices, markers=bad)

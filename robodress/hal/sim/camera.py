@@ -32,16 +32,16 @@ MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
 
 def flex_meshes(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[np.ndarray, np.ndarray]]:
     """Current triangle meshes of every 2-D flex, world frame: (vertices, faces) each."""
-    out = []
-    for f in range(model.nflex):
-        if model.flex_dim[f] != 2:
-            continue
-        vadr, vnum = int(model.flex_vertadr[f]), int(model.flex_vertnum[f])
-        enum = int(model.flex_elemnum[f])
-        dadr = int(model.flex_elemdataadr[f])
-        faces = model.flex_elem[dadr : dadr + 3 * enum].reshape(enum, 3)
-        out.append((data.flexvert_xpos[vadr : vadr + vnum].copy(), faces.astype(np.int64)))
-    return out
+    return [flex_mesh(model, data, f) for f in range(model.nflex) if model.flex_dim[f] == 2]
+
+
+def flex_mesh(model: mujoco.MjModel, data: mujoco.MjData, f: int) -> tuple[np.ndarray, np.ndarray]:
+    """The current triangle mesh of flex ``f``, world frame: (vertices (n, 3), faces (m, 3))."""
+    vadr, vnum = int(model.flex_vertadr[f]), int(model.flex_vertnum[f])
+    enum = int(model.flex_elemnum[f])
+    dadr = int(model.flex_elemdataadr[f])
+    faces = model.flex_elem[dadr : dadr + 3 * enum].reshape(enum, 3)
+    return data.flexvert_xpos[vadr : vadr + vnum].copy(), faces.astype(np.int64)
 
 
 #: Colours of the twin's colour image (RGB): the cloth, the rest of the scene, nothing.
@@ -169,18 +169,14 @@ class SimDepthCamera:
         image = None if self.paint is None else self._image(T, z)
         frame = DepthFrame(z, self.K.copy(), T, float(self.data.time), self.frame_id, image)
         if self.uint16:
-            frame = DepthFrame(frame.depth_mm(), frame.K, T, frame.stamp, self.frame_id)
+            frame = DepthFrame(frame.depth_mm(), frame.K, T, frame.stamp, self.frame_id, image)
         return frame
 
     def _image(self, T: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """The colour image registered to ``depth``: plain cloth with its dots, a grey scene."""
         paint = self.paint
         assert paint is not None
-        f = paint.flex_id
-        vadr, vnum = int(self.model.flex_vertadr[f]), int(self.model.flex_vertnum[f])
-        enum, dadr = int(self.model.flex_elemnum[f]), int(self.model.flex_elemdataadr[f])
-        faces = self.model.flex_elem[dadr : dadr + 3 * enum].reshape(enum, 3).astype(np.int64)
-        verts = self.data.flexvert_xpos[vadr : vadr + vnum]
+        verts, faces = flex_mesh(self.model, self.data, paint.flex_id)
         s = paint.scale
         K = scaled_intrinsics(self.K, s)
         zc, face, bary = rasterize_surface(
