@@ -28,7 +28,12 @@ from robodress.cloth.garment import Garment
 from robodress.errors import ConfigError, RobodressError, UnknownNameError
 from robodress.hal.base import ClothObservation
 from robodress.perception.camera import DepthFrame
-from robodress.perception.markers import MarkerLayout, detect_markers, match_markers
+from robodress.perception.markers import (
+    MarkerLayout,
+    detect_markers,
+    match_markers,
+    neighbour_shift,
+)
 from robodress.perception.pointcloud import check_frame, frame_cloud
 from robodress.perception.registration import RegistrationSettings, TemplateRegistration
 from robodress.perception.segmentation import Capsule, segment_cloth
@@ -85,6 +90,9 @@ class EstimatorSettings:
             that is within this share of the layout's same-colour separation.
         marker_occlusion_tol: A dot whose predicted place is behind the measured depth by
             more than this is hidden: no detection is matched to it [m].
+        marker_rematch: Match the dots twice: the second time with the prediction
+            corrected by the first matches' (held-out seeds 100-119: 1.52 cm on the seen
+            vertices against 1.62 cm matching once, `benchmarks/README.md`).
         grip_follow: Length [m] over which the cloth follows a moving grip in the warm
             start: between frames each vertex moves by the grip's translation times
             ``exp(-d / grip_follow)``, ``d`` its rest-shape distance from the gripped
@@ -106,6 +114,7 @@ class EstimatorSettings:
     hole_px: int = 3
     marker_gate: float = 0.45
     marker_occlusion_tol: float = 0.012
+    marker_rematch: bool = True
     grip_follow: float = 0.0
 
     def __post_init__(self) -> None:
@@ -375,6 +384,15 @@ class ClothEstimator:
         gate = self.settings.marker_gate * layout.separation
         visible = project(predicted[layout.vertex_ids], view, self.settings.marker_occlusion_tol)
         ids, points = match_markers(found, layout, predicted, gate, visible[0])
+        if self.settings.marker_rematch and len(ids) >= 3:
+            # the dots matched say how far the prediction slid: move every dot by its
+            # nearest matched ones' correction, and match again (dots the prediction had
+            # carried beyond the gate are found; the first matches mostly stay)
+            shifted = predicted.copy()
+            dots = layout.vertex_ids
+            rest = self.garment.vertices
+            shifted[dots] += neighbour_shift(rest[ids], points - predicted[ids], rest[dots])
+            ids, points = match_markers(found, layout, shifted, gate, visible[0])
         self.last_dots = (len(found), len(ids))
         return ids, points, np.ones(len(ids))
 

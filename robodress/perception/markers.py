@@ -15,7 +15,9 @@ Three steps, pure math on arrays:
   near the colour) and places each in 3-D with the median depth under it;
 - :func:`match_markers` names each detection's vertex: per colour, the dot whose
   predicted position (the estimate's warm start) is nearest, one detection per dot,
-  within a gate well under the spacing of same-coloured dots.
+  within a gate well under the spacing of same-coloured dots;
+  :func:`neighbour_shift` carries the first matches' correction to the other dots, so
+  that a second matching finds the dots the prediction had carried too far.
 """
 
 from __future__ import annotations
@@ -270,3 +272,22 @@ def match_markers(
         return np.zeros(0, np.int64), np.zeros((0, 3))
     return np.concatenate(ids_out), np.concatenate(pts_out)
 
+
+
+def neighbour_shift(
+    rest: np.ndarray, shift: np.ndarray, at: np.ndarray, neighbours: int = 3
+) -> np.ndarray:
+    """The correction the matched dots suggest elsewhere: the median of the nearest ones'.
+
+    Args:
+        rest: Rest positions of the matched dots [m], shape (t, 3).
+        shift: Detected minus predicted position of each [m], shape (t, 3).
+        at: Rest positions to predict the correction at [m], shape (p, 3).
+        neighbours: Matched dots each prediction uses.
+
+    Returns:
+        Shape (p, 3) [m].
+    """
+    k = min(neighbours, len(rest))
+    near = np.argsort(cdist(at, rest), axis=1)[:, :k]
+    return np.median(shift[near], axis=1)

@@ -17,6 +17,7 @@ from robodress.perception.markers import (
     detect_markers,
     marker_layout,
     match_markers,
+    neighbour_shift,
 )
 from robodress.perception.pointcloud import frame_points
 from robodress.perception.registration import TemplateRegistration
@@ -211,3 +212,22 @@ def test_dots_off_the_template_are_refused(sleeve):
     bad = dataclasses.replace(layout, vertex_ids=layout.vertex_ids + sleeve.n_vertices)
     with pytest.raises(ConfigError, match="markers"):
         ClothEstimator(sleeve, sleeve.vertices, markers=bad)
+
+
+def test_the_matched_dots_correction_is_carried_to_their_neighbours(sleeve):
+    layout = marker_layout(sleeve.vertices, 0.05, 0.015, 6)
+    rest = sleeve.vertices[layout.vertex_ids]
+    slide = np.array([0.0, 0.0, 0.05])  # the prediction is 5 cm off: beyond the gate
+    truth = sleeve.vertices + slide
+    found = _detections(layout.colours, truth[layout.vertex_ids])
+    gate = 0.4 * layout.separation
+    assert gate < 0.05 < layout.separation
+    first, points = match_markers(found, layout, sleeve.vertices, gate)
+    assert np.sum(np.linalg.norm(points - truth[first], axis=1) < 1e-9) < 0.2 * layout.n_markers
+    shift = neighbour_shift(rest[:3], np.tile(slide, (3, 1)), rest)
+    assert np.allclose(shift, slide)
+    shifted = sleeve.vertices.copy()
+    shifted[layout.vertex_ids] += shift
+    second, points = match_markers(found, layout, shifted, gate)
+    assert len(second) == layout.n_markers
+    assert np.allclose(points, truth[second])
