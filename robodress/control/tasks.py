@@ -170,7 +170,7 @@ class MarkerSpec(_Strict):
     """
 
     spacing: float = Field(0.04, gt=0.0, le=0.5, description="[m] largest distance to a dot")
-    radius: float = Field(0.015, gt=0.0, le=0.1, description="[m] radius of a dot")
+    radius: float = Field(0.018, gt=0.0, le=0.1, description="[m] radius of a dot")
     colours: int = Field(6, ge=1, le=6, description="colours of the palette used")
     image_scale: int = Field(
         1, ge=1, le=4, description="twin only: colour pixels per depth pixel along a row"

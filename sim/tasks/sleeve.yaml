@@ -15,11 +15,16 @@ hold: {arc_in_pad_plane: true}
 cloth_source: sim
 # With `cloth_source: camera`: a physics prior (a 204-vertex flex of the sleeve moved by
 # the joint state) predicts how the sleeve slides up the arm and rides on it, a motion
-# depth cannot see; each fit pulls the prior 30 % of the way back. Measured on held-out
-# seeds 100-119: error on the seen vertices 2.58 cm against 2.89 cm with the previous
-# `grip_follow: 1.0` (all vertices 3.17 against 4.44 cm); camera dressing 58/60 against
-# 56/60 on seeds 0-19, 100-119, 200-219; 25-28 ms per frame with the fit (benchmarks/README.md).
-camera: {prior_vertices: 204, prior_gain: 0.3}
+# depth cannot see; each fit pulls the prior 30 % of the way back. And the sleeve carries
+# coloured dots (one every 4 cm, 3.6 cm across, six colours; `robodress dots sleeve` says
+# where): each dot the colour image shows pins its vertex's place along the cloth.
+# Held-out seeds 100-119, error on the seen vertices / all vertices: 1.51 / 2.23 cm with
+# the dots, 2.58 / 3.17 cm with depth and the prior alone (benchmarks/README.md). For a
+# garment without dots, set `markers: null`.
+camera:
+  prior_vertices: 204
+  prior_gain: 0.3
+  markers: {spacing: 0.04, radius: 0.018}
 start_pose: start
 poses:
   start:
