@@ -4,10 +4,13 @@ Runs ``sleeve`` trials in the twin with ``cloth_source: camera`` (alignment sees
 the estimate of the OAK-like noisy depth camera) and, at every camera frame, compares
 the estimated mesh with the flex's ground truth at the frame's time: the mean error on
 the vertices the camera sees (by a noiseless render of the same frame, not by the
-estimator's confidence), over all vertices, and its 90th percentile; and the time from
+estimator's confidence), over all vertices, and its 90th percentile, and how far the
+seen vertices are from the true surface (the rest of their error is their slide along
+it, which depth does not show); and the time from
 the raw frame to the mesh (point cloud, segmentation, registration), and with a task's
 physics prior (``camera: {prior_vertices: N}``) its time per frame too (its steps since
-the last frame and its correction). Then the success rates of ``dressing_eval``-style
+the last frame and its correction). ``--markers on|off`` forces the garment's dots on or
+off (default: as the task says). Then the success rates of ``dressing_eval``-style
 trials with the camera and with ground truth.
 
     python benchmarks/estimation_bench.py --json            # full (about 45 min)
@@ -27,6 +30,16 @@ from concurrent.futures import ProcessPoolExecutor
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 VISIBLE_TOL = 0.01  # [m] a vertex is seen when its depth matches the noiseless render
+SURFACE_SAMPLES = 4  # barycentric grid steps per triangle edge for the off-surface distance
+
+
+def _surface_points(vertices, faces, k: int = SURFACE_SAMPLES):  # noqa: ANN001, ANN202
+    """Points on a triangle mesh: a barycentric grid of ``k`` steps per edge on each face."""
+    import numpy as np
+
+    tri = vertices[faces]
+    grid = [(a, b, k - a - b) for a in range(k + 1) for b in range(k + 1 - a)]
+    return np.concatenate([(a * tri[:, 0] + b * tri[:, 1] + c * tri[:, 2]) / k for a, b, c in grid])
 
 
 def _error_trial(args: tuple[str, int, bool, bool | None]) -> dict:
@@ -34,6 +47,7 @@ def _error_trial(args: tuple[str, int, bool, bool | None]) -> dict:
     import logging
 
     import numpy as np
+    from scipy.spatial import cKDTree
 
     from robodress.control.session import TrialVariation, pose_vector, run_trial
     from robodress.control.tasks import load_task, resolve_task_path, with_markers
@@ -59,17 +73,22 @@ def _error_trial(args: tuple[str, int, bool, bool | None]) -> dict:
         if not estimate.ok:
             frames.append({"ok": False})
             return
-        truth = backend.cloth_observation().vertices
+        observed = backend.cloth_observation()
+        truth = observed.vertices
         if "cam" not in clean_cams:
             clean_cams["cam"] = backend.depth_camera(mode="cpu")
         clean = clean_cams["cam"].read()
         seen = visible_vertices(truth, frame.K, frame.T_world_camera, clean.depth_m(), VISIBLE_TOL)
         err = np.linalg.norm(estimate.vertices - truth, axis=1)
+        # how far the seen vertices are from the true surface (the rest of ``err`` is
+        # their slide along it, which depth does not show)
+        off, _ = cKDTree(_surface_points(truth, observed.faces)).query(estimate.vertices[seen])
         frames.append(
             {
                 "ok": True,
                 "err_all": float(err.mean()),
                 "err_seen": float(err[seen].mean()) if seen.any() else None,
+                "off_surface_seen": float(off.mean()) if seen.any() else None,
                 "p90": float(np.percentile(err, 90)),
                 "n_seen": int(seen.sum()),
                 "ms": estimate.timings["total"],
@@ -151,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         "rejected_frames": rejected,
         "mean_err_observed_cm": 100 * statistics.fmean(seen),
         "mean_err_all_cm": 100 * statistics.fmean(f["err_all"] for f in frames),
+        "mean_off_surface_seen_cm": 100
+        * statistics.fmean(f["off_surface_seen"] for f in frames if f["err_seen"] is not None),
         "p90_err_all_cm": 100 * statistics.median(f["p90"] for f in frames),
         "frame_ms_median": statistics.median(f["ms"] for f in frames),
         "frame_ms_p95": sorted(f["ms"] for f in frames)[int(0.95 * (len(frames) - 1))],
@@ -194,7 +215,11 @@ def main(argv: list[str] | None = None) -> int:
         )
     summary["wall_seconds"] = time.perf_counter() - t0
     print(
-        f"\nestimate error: seen {summary['mean_err_observed_cm']:.2f} cm, all "
+        f"\nseen vertices {summary['mean_off_surface_seen_cm']:.2f} cm off the true surface "
+        "on average (the rest of their error is their slide along it)"
+    )
+    print(
+        f"estimate error: seen {summary['mean_err_observed_cm']:.2f} cm, all "
         f"{summary['mean_err_all_cm']:.2f} cm (p90 {summary['p90_err_all_cm']:.2f} cm) over "
         f"{len(frames)} frames; {summary['frame_ms_median']:.1f} ms per frame (median)"
     )
