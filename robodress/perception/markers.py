@@ -216,13 +216,12 @@ def detect_markers(
         u = np.bincount(blob, pc + c0, minlength=n) / size
         v = np.bincount(blob, pr + r0, minlength=n) / size
         z_pix = depth[(pr + r0) // scale, (pc + c0) // scale]
-        for k in np.flatnonzero(size >= min_pixels):
-            z = z_pix[(blob == k) & (z_pix > 0)]  # stereo holes left out
-            if len(z):
-                out_c.append(c)
-                out_uv.append((u[k], v[k]))
-                out_z.append(float(np.median(z)))
-                out_n.append(int(size[k]))
+        z_med, has = _blob_medians(blob, z_pix, n)  # stereo holes left out
+        for k in np.flatnonzero((size >= min_pixels) & has):
+            out_c.append(c)
+            out_uv.append((u[k], v[k]))
+            out_z.append(float(z_med[k]))
+            out_n.append(int(size[k]))
     if not out_c:
         return empty
     uv, z = np.array(out_uv), np.array(out_z)
@@ -230,6 +229,21 @@ def detect_markers(
     cam = np.stack([(uv[:, 0] - cx) / fx * z, (uv[:, 1] - cy) / fy * z, z], axis=1)
     world = cam @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
     return MarkerDetections(np.array(out_c, np.int64), uv, world, np.array(out_n, np.int64))
+
+
+def _blob_medians(blob: np.ndarray, z: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Median of the positive ``z`` of each blob label 0..n-1, and whether it has any."""
+    valid = z > 0
+    b, zv = blob[valid], z[valid]
+    order = np.lexsort((zv, b))
+    b, zv = b[order], zv[order]
+    count = np.bincount(b, minlength=n)
+    start = np.cumsum(count) - count
+    has = count > 0
+    lo, hi = (start + (count - 1) // 2)[has], (start + count // 2)[has]  # the middle pair
+    med = np.zeros(n)
+    med[has] = 0.5 * (zv[lo] + zv[hi])
+    return med, has
 
 
 def match_markers(

@@ -231,3 +231,19 @@ def test_the_matched_dots_correction_is_carried_to_their_neighbours(sleeve):
     second, points = match_markers(found, layout, shifted, gate)
     assert len(second) == layout.n_markers
     assert np.allclose(points, truth[second])
+
+
+def test_blob_medians_match_numpys_per_blob():
+    from robodress.perception.markers import _blob_medians
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        n = int(rng.integers(1, 8))
+        blob = rng.integers(0, n, int(rng.integers(1, 40)))
+        z = np.where(rng.random(len(blob)) < 0.3, 0.0, rng.random(len(blob)))
+        med, has = _blob_medians(blob, z, n)
+        for k in range(n):
+            zk = z[(blob == k) & (z > 0)]
+            assert has[k] == (len(zk) > 0)
+            if len(zk):
+                assert med[k] == pytest.approx(np.median(zk))
