@@ -106,6 +106,8 @@ class RegistrationSettings:
             at 2, 95 % at 6 (`benchmarks/README.md`).
         w_track: Weight of an image track's pull on its vertex (point to point, in
             the coarse fit too: a dot moves its whole neighbourhood along the cloth).
+            Held-out seeds 100-119 with the sleeve's dots: 1.43 cm on the seen vertices
+            at 5, 1.51 cm at 2 (`benchmarks/README.md`).
     """
 
     iterations: int = 2
@@ -130,7 +132,7 @@ class RegistrationSettings:
     inferred_confidence: float = 0.5
     clearance: float = 0.003
     w_limb: float | None = 6.0
-    w_track: float = 2.0
+    w_track: float = 5.0
 
     def __post_init__(self) -> None:
         if self.iterations < 0 or self.coarse_iterations < 0:
