@@ -91,8 +91,9 @@ class EstimatorSettings:
         marker_occlusion_tol: A dot whose predicted place is behind the measured depth by
             more than this is hidden: no detection is matched to it [m].
         marker_rematch: Match the dots twice: the second time with the prediction
-            corrected by the first matches' (held-out seeds 100-119: 1.52 cm on the seen
-            vertices against 1.62 cm matching once, `benchmarks/README.md`).
+            corrected by the first matches' (held-out seeds 100-119, track weight 2:
+            1.52 cm on the seen vertices against 1.62 cm matching once,
+            `benchmarks/README.md`).
         grip_follow: Length [m] over which the cloth follows a moving grip in the warm
             start: between frames each vertex moves by the grip's translation times
             ``exp(-d / grip_follow)``, ``d`` its rest-shape distance from the gripped
