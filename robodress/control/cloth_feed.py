@@ -136,6 +136,7 @@ class CameraClothFeed:
         tick: float,
         q: np.ndarray | None = None,
         nominal: Mapping[str, float] | None = None,
+        markers: MarkerLayout | None = None,
         **kwargs: Any,
     ) -> Self:
         """A feed whose estimator starts from a twin scene's garment (its initial pose).
@@ -153,6 +154,8 @@ class CameraClothFeed:
             q: Joint positions at ``stamp`` [rad]; needed when ``spec`` asks for a prior.
             nominal: Garment parameters of the prior's scene that differ from
                 ``scene``'s (e.g. the task's friction where the twin varied it).
+            markers: The garment's dot layout, if already built from ``spec`` (default:
+                built here).
             **kwargs: Passed to the constructor (``on_frame``, ``clock``).
 
         Raises:
@@ -161,9 +164,9 @@ class CameraClothFeed:
         from robodress.perception.estimator import EstimatorSettings  # noqa: PLC0415
 
         settings = EstimatorSettings(stride=spec.stride, grip_follow=spec.grip_follow)
-        estimator = ClothEstimator(
-            scene.garment, start_vertices, settings, stamp, garment_markers(spec, scene.garment)
-        )
+        if markers is None:
+            markers = garment_markers(spec, scene.garment)
+        estimator = ClothEstimator(scene.garment, start_vertices, settings, stamp, markers)
         prior = None
         if spec.prior_vertices:
             if q is None:
@@ -423,6 +426,7 @@ def twin_cloth_feed(
         backend.control_dt,
         q=backend.read_state().q,
         nominal=nominal,
+        markers=markers,
         on_frame=hook,
     )
 

@@ -12,6 +12,17 @@ from robodress.model import MujocoKinematics
 from robodress.perception.estimator import StaleEstimateError
 
 
+def _tick(backend, feed, q, estimates: list):
+    """Send ``q``, step the twin one tick, tick the feed; keep a new estimate. The state."""
+    backend.send_positions(q)
+    backend.wait_for_tick()
+    state = backend.read_state()
+    estimate = feed.tick(state.stamp, state.q, backend.gripped)
+    if estimate is not None:
+        estimates.append(estimate)
+    return state
+
+
 @pytest.fixture(scope="module")
 def scene(rig):
     return build_scene(SceneParams(scene="sleeve", n_vertices=500), rig=rig)
@@ -149,12 +160,7 @@ def test_the_task_cameras_physics_prior_follows_the_twin_and_is_timed(rig, scene
         shoulder = rig.joint_index("l_shoulder_pitch")
         for _ in range(10):  # the clamp swings the sleeve
             q[shoulder] += 0.01
-            backend.send_positions(q)
-            backend.wait_for_tick()
-            state = backend.read_state()
-            estimate = feed.tick(state.stamp, state.q, backend.gripped)
-            if estimate is not None:
-                estimates.append(estimate)
+            state = _tick(backend, feed, q, estimates)
         assert feed.prior.gripping == ["l_clamp"]
         assert abs(feed.prior.stamp - state.stamp) <= feed.prior.dt + 1e-9
         pin = feed.prior._pins["l_clamp"]
@@ -229,12 +235,7 @@ def test_the_task_cameras_dots_reach_the_image_and_pin_their_vertices(rig, scene
         q = backend.read_state().q.copy()
         estimates = []
         for _ in range(6):
-            backend.send_positions(q)
-            backend.wait_for_tick()
-            state = backend.read_state()
-            estimate = feed.tick(state.stamp, state.q, backend.gripped)
-            if estimate is not None:
-                estimates.append(estimate)
+            _tick(backend, feed, q, estimates)
         assert estimates and all("markers" in e.timings for e in estimates)
         found, matched = feed.estimator.last_dots
         assert found >= matched >= 3
