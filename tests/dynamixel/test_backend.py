@@ -184,9 +184,11 @@ def test_a_hardware_error_is_caught_in_its_cycle_even_when_every_state_read_is_l
         with pytest.raises(ServoFaultError) as info:
             be.wait_for_tick()
         assert "servo 4 (l_elbow, XM430-W350): overheating error" in str(info.value)
-        steps = be.bus_trace[-1]["steps"]
-        assert ("ping", (4,), "status 0x80") in [s[2:] for s in steps]
-        assert steps[-1][2:] == ("read Hardware Error Status", (4,), "0x04")
+        steps = [s[2:] for s in be.bus_trace[-1]["steps"]]
+        alert = steps.index(("ping", (4,), "status 0x80"))
+        # Which error it is is read right after the ping that showed the Alert bit,
+        # before the pings of the others: on a slow bus it is all the tick has room for.
+        assert steps[alert + 1] == ("read Hardware Error Status", (4,), "0x04")
 
 
 def test_hardware_error_with_torque_off_configured(make, rig, tmp_path):

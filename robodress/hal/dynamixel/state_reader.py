@@ -3,7 +3,9 @@
 A (Fast) Sync Read of the state block from every servo; the servos whose data
 is missing are read again (up to ``retries`` times) while the tick leaves time
 for one more group read. A reply whose Realtime Tick lags the host clock by half
-a period or more is a late answer to an earlier read and is dropped.
+a period or more (against the cycle's first read: a retry may get that read's
+late reply, which is fresh) is a late answer to an earlier cycle's read and is
+dropped (:mod:`~robodress.hal.dynamixel.tick_reference`).
 
 A silent servo cuts a Fast Sync Read reply where it sits in the chain, so when a
 reply stops part-way, when two attempts in a row stop at the same servo, or when
@@ -18,9 +20,10 @@ the deadline goes to cheaper transactions that still reveal a hardware error: on
 group read of the 1-byte Hardware Error Status of the missing servos, then pings
 of those still unheard (every status packet carries the Alert bit, 0x80, of a
 servo with a hardware error), and a 1-byte read of the Hardware Error Status of a
-servo that showed the Alert bit (pings and these reads are repeated while time
-allows when their reply is lost). So a hardware error is seen in the cycle it
-happened even when no state came through.
+servo that showed the Alert bit, right after the ping that showed it (pings and
+these reads are repeated while time allows when their reply is lost). So a
+hardware error is seen, and named, in the cycle it happened even when no state
+came through.
 
 Timeouts follow the reply times measured on this bus: once enough group reads have
 completed, every packet timeout is capped at twice the 90th percentile of the
@@ -57,11 +60,10 @@ import numpy as np
 from robodress.hal.dynamixel.bus import DynamixelBus, GroupStateRead
 from robodress.hal.dynamixel.registers import ALERT_BIT
 from robodress.hal.dynamixel.state_block import StateLayout
+from robodress.hal.dynamixel.tick_reference import TickReference
 
 log = logging.getLogger(__name__)
 
-#: Realtime Tick wraps at this many ms.
-TICK_WRAP = 32768
 #: Completed group reads needed before their times cap the timeouts.
 MIN_LATENCY_SAMPLES = 8
 #: New reply times after which the timeout cap is recomputed.
@@ -134,11 +136,8 @@ class StateReader:
         n = len(self.ids)
         self._position = {i: k for k, i in enumerate(self.ids)}
         self._readers: dict[tuple, tuple[GroupStateRead, np.ndarray]] = {}
-        # When each servo's last fresh sample was read [s]; +inf: never (nothing is stale).
-        self._t_last = np.full(n, np.inf)
-        self._tick_last = np.zeros(n, dtype=np.int64)
+        self._ticks = TickReference(n, stale_ms=500.0 * control_dt)
         self._tick_col = layout.columns["tick"]
-        self._stale_ms = 500.0 * control_dt
         self._silent: set[int] = set()
         self.latencies_ms: deque[float] = (deque(maxlen=100) if latencies_ms is None
                                            else latencies_ms)
@@ -219,13 +218,13 @@ class StateReader:
         if reader.fast and not reader.missing:  # the usual cycle: everything, first time
             rows = self.layout.unpack_rows(reader.reply, 10, reader.stride, len(self.ids))
             ticks = rows[:, self._tick_col]
-            if not np.count_nonzero(self._is_stale(slice(None), ticks, t0)):
+            if not np.count_nonzero(self._ticks.stale(slice(None), ticks, t0)):
                 port.cap_ms = None
-                self._note_latency((self.clock() - t0) * 1e3)
+                t1 = self.clock()
+                self._note_latency((t1 - t0) * 1e3)
                 if self._floor_ms:
                     self._floor_ms *= FLOOR_DECAY
-                self._t_last[:] = t0
-                self._tick_last[:] = ticks
+                self._ticks.take(slice(None), ticks, t0, t1)
                 if self._silent:
                     self._silent.clear()
                 return CycleRead(rows, self._all_valid, started, {}, (), (), True)
@@ -237,7 +236,6 @@ class StateReader:
         n = len(self.ids)
         values = np.zeros((n, len(self.layout.columns)), dtype=np.int64)
         valid = np.zeros(n, dtype=bool)
-        read_at = np.zeros(n)
         port = self.bus.port
         unresponsive: list[int] = []
         alerts: dict[int, int | None] = {}
@@ -261,7 +259,7 @@ class StateReader:
                 rows, got = self._decode(reader, where)
                 stale = 0
                 if len(got):
-                    fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
+                    fresh = ~self._ticks.stale(got, rows[:, self._tick_col], t_first)
                     stale = len(got) - int(np.count_nonzero(fresh))
                     if stale == len(asked) and reader.fast and not reader.missing:
                         # An earlier read's late reply: this one's is right behind it.
@@ -271,10 +269,10 @@ class StateReader:
                         reader.read_again()
                         t1 = self.clock()
                         rows, got = self._decode(reader, where)
-                        fresh = ~self._is_stale(got, rows[:, self._tick_col], t0)
+                        fresh = ~self._ticks.stale(got, rows[:, self._tick_col], t_first)
                         stale = len(got) - int(np.count_nonzero(fresh))
                     got, rows = got[fresh], rows[fresh]
-                    values[got], valid[got], read_at[got] = rows, True, t0
+                    values[got], valid[got] = rows, True
                 if not reader.missing and not stale:
                     if len(asked) == n:  # timed from the first attempt: it may be its reply
                         self._note_latency((t1 - t_first) * 1e3)
@@ -319,8 +317,8 @@ class StateReader:
         self._silent.update(unresponsive)
         if self._silent:
             self._silent.difference_update(self.ids[k] for k in np.flatnonzero(valid))
-        self._t_last[valid] = read_at[valid]
-        self._tick_last[valid] = values[valid, self._tick_col]
+        took = np.flatnonzero(valid)
+        self._ticks.take(took, values[took, self._tick_col], t_first, self.clock())
         if not valid.all():
             log.debug("state read at %.4f: no valid data from %s", started, pending)
         return CycleRead(values, valid, started, alerts, tuple(unresponsive), newly,
@@ -343,11 +341,6 @@ class StateReader:
         data = b"".join(received[reader.ids[k]] for k in got)
         size = self.layout.size
         return self.layout.unpack_rows(data, 0, size, len(got)), where[got]
-
-    def _is_stale(self, where: np.ndarray | slice, ticks: np.ndarray, t_read: float) -> np.ndarray:
-        """True where a reply's Realtime Tick lags the host clock by half a period or more."""
-        advance_ms = (ticks - self._tick_last[where]) % TICK_WRAP
-        return advance_ms < (t_read - self._t_last[where]) * 1000.0 - self._stale_ms
 
     def _ping(self, dxl_id: int, answered: set[int], alerts: dict[int, int | None],
               unresponsive: list[int], mark_silent: bool = False) -> bool:
@@ -408,19 +401,27 @@ class StateReader:
                                     tuple(todo), f"{len(reader.received)} answered"))
             todo = [i for i in todo if i not in answered]
         cost = self._ping_cost_s()
-        while todo and self.clock() + cost <= deadline:
+        unread = [i for i, bits in alerts.items() if bits is None]
+        while (unread or todo) and self.clock() + cost <= deadline:
+            if unread:  # an Alert bit seen: which error it is comes before the other pings
+                i = unread.pop(0)
+                if not self._read_error_status(i, alerts):
+                    unread.append(i)  # lost: read it again while time allows
+                continue
             i = todo.pop(0)
             if not self._ping(i, answered, alerts, unresponsive):
                 todo.append(i)  # a lost reply: ask again later while time allows
-        unread = [i for i, bits in alerts.items() if bits is None]
-        while unread and self.clock() + cost <= deadline:
-            i = unread.pop(0)
-            t0 = self.clock()
-            data = self.bus.read_once(i, self.hardware_error_address, 1)
-            if self._steps is not None:
-                self._steps.append((t0, self.clock(), "read Hardware Error Status", (i,),
-                                    "lost" if data is None else f"0x{data[0]:02x}"))
-            if data is None:
-                unread.append(i)  # lost: read it again while time allows
-            else:
-                alerts[i] = data[0]
+            elif i in alerts and alerts[i] is None:
+                unread.append(i)
+
+    def _read_error_status(self, dxl_id: int, alerts: dict[int, int | None]) -> bool:
+        """Read one servo's Hardware Error Status into ``alerts``; False if the reply was lost."""
+        t0 = self.clock()
+        data = self.bus.read_once(dxl_id, self.hardware_error_address, 1)
+        if self._steps is not None:
+            self._steps.append((t0, self.clock(), "read Hardware Error Status", (dxl_id,),
+                                "lost" if data is None else f"0x{data[0]:02x}"))
+        if data is None:
+            return False
+        alerts[dxl_id] = data[0]
+        return True
