@@ -195,7 +195,7 @@ def test_the_shadow_refuses_a_colliding_pose_and_holds_the_last_one(rig, ref_con
     shadow.check(near)
     with pytest.raises(SafetyError, match="shadow: the commanded pose puts"):
         shadow.check(bad)
-    with Emulator(specs_for_config(ref_config, near), mode="thread") as emu:
+    with Emulator(specs_for_config(ref_config, near), mode="process") as emu:
         hw = config_copy(tmp_path, emu.port)
         config = load_hw_config(hw, rig)
         bus = DynamixelBus(emu.port, config.file.baud, **BUS)
