@@ -41,8 +41,8 @@ class LastReplyReference(TickReference):
 
     def take(self, where, ticks, t_read, t_received) -> None:  # noqa: ANN001
         self.tick[where] = ticks
-        self.at[where] = t_read
-        self.taken_at[where] = t_read
+        self.at_ms[where] = self.taken_ms[where] = 1000.0 * t_read
+        self._oldest_ms = float(self.taken_ms.min())
 
 
 def _burn(stop) -> None:  # noqa: ANN001

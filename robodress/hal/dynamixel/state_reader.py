@@ -218,13 +218,14 @@ class StateReader:
         if reader.fast and not reader.missing:  # the usual cycle: everything, first time
             rows = self.layout.unpack_rows(reader.reply, 10, reader.stride, len(self.ids))
             ticks = rows[:, self._tick_col]
-            if not np.count_nonzero(self._ticks.stale(slice(None), ticks, t0)):
+            above = self._ticks.offsets_above(slice(None), ticks, t0)
+            if not np.count_nonzero(above < -self._ticks.stale_ms):
                 port.cap_ms = None
                 t1 = self.clock()
                 self._note_latency((t1 - t0) * 1e3)
                 if self._floor_ms:
                     self._floor_ms *= FLOOR_DECAY
-                self._ticks.take(slice(None), ticks, t0, t1)
+                self._ticks.take(slice(None), ticks, t0, t1, above)
                 if self._silent:
                     self._silent.clear()
                 return CycleRead(rows, self._all_valid, started, {}, (), (), True)

@@ -27,8 +27,8 @@ import numpy as np
 
 #: Realtime Tick wraps at this many ms.
 TICK_WRAP = 32768
-#: A reference older than this is dropped: the tick has wrapped since [s].
-WRAP_S = 0.9 * TICK_WRAP / 1000.0
+#: A reference older than this is dropped: the tick has wrapped since [ms].
+WRAP_MS = 0.9 * TICK_WRAP
 #: How much faster than the host clock a servo's tick may run [share of elapsed time].
 TICK_DRIFT = 0.01
 
@@ -47,25 +47,31 @@ class TickReference:
             raise ValueError(f"need stale_ms > 0 and drift >= 0, got {stale_ms}, {drift}")
         self.stale_ms, self.drift = stale_ms, drift
         self.tick = np.zeros(n, dtype=np.int64)  # the reference's tick [ms]
-        # The host time [s] that goes with it: the reference offset is tick - 1000 * at.
+        # The host time [ms] that goes with it: the reference offset is tick - at_ms.
         # +inf: no reply taken yet (nothing is stale).
-        self.at = np.full(n, np.inf)
-        self.taken_at = np.full(n, np.inf)  # when the last reply was taken [s]
+        self.at_ms = np.full(n, np.inf)
+        self.taken_ms = np.full(n, np.inf)  # when the last reply was taken [ms]
+        self._oldest_ms = np.inf  # the least of taken_ms
 
-    def _offset_above(self, where: np.ndarray | slice, ticks: np.ndarray,
+    def offsets_above(self, where: np.ndarray | slice, ticks: np.ndarray,
                       t_read: float) -> np.ndarray:
-        """Each reply's offset minus its servo's reference [ms]; +inf without a reference."""
-        advance_ms = (ticks - self.tick[where]) % TICK_WRAP
-        above = advance_ms - (t_read - self.at[where]) * 1000.0
-        expired = t_read - self.taken_at[where] > WRAP_S
-        return np.where(expired, np.inf, above)
+        """Each reply's offset minus its servo's reference [ms]; +inf without a reference.
+
+        A reply to a read sent at ``t_read`` [s] is stale where this is below
+        ``-stale_ms``; pass it on to :meth:`take` to spare computing it again.
+        """
+        t_ms = 1000.0 * t_read
+        above = (ticks - self.tick[where]) % TICK_WRAP - (t_ms - self.at_ms[where])
+        if t_ms - self._oldest_ms > WRAP_MS:  # some tick has wrapped since: no reference
+            above = np.where(t_ms - self.taken_ms[where] > WRAP_MS, np.inf, above)
+        return above
 
     def stale(self, where: np.ndarray | slice, ticks: np.ndarray, t_read: float) -> np.ndarray:
         """True where a reply to a read sent at ``t_read`` [s] answers an earlier read."""
-        return self._offset_above(where, ticks, t_read) < -self.stale_ms
+        return self.offsets_above(where, ticks, t_read) < -self.stale_ms
 
     def take(self, where: np.ndarray | slice, ticks: np.ndarray, t_read: float,
-             t_received: float) -> None:
+             t_received: float, above: np.ndarray | None = None) -> None:
         """Take fresh replies into the references.
 
         Args:
@@ -73,14 +79,19 @@ class TickReference:
             ticks: Their Realtime Ticks.
             t_read: When the first read they may answer was sent [s].
             t_received: When they were received [s].
+            above: Their :meth:`offsets_above` at ``t_read``, if already known.
         """
-        above = self._offset_above(where, ticks, t_read)
-        allowed = self.drift * 1000.0 * np.maximum(t_read - self.taken_at[where], 0.0)
-        excess = above - allowed
-        span_ms = (t_received - t_read) * 1000.0 + self.stale_ms
+        if above is None:
+            above = self.offsets_above(where, ticks, t_read)
+        t_ms = 1000.0 * t_read
+        # The rise allowed since the last reply taken (-inf before the first: none).
+        rise = np.maximum(t_ms - self.taken_ms[where], 0.0)
+        rise *= self.drift
+        excess = above - rise
+        span_ms = 1000.0 * (t_received - t_read) + self.stale_ms
         # Unless a reply was handled late (the reference keeps its offset, risen by the
         # drift allowed), it is the reference: the first one, a lower offset, a new clock.
-        keep = np.isfinite(excess) & (excess > 0) & (excess <= span_ms)
+        self.at_ms[where] = t_ms + np.where(excess <= span_ms, np.maximum(excess, 0.0), 0.0)
         self.tick[where] = ticks
-        self.at[where] = t_read + np.where(keep, excess, 0.0) * 1e-3
-        self.taken_at[where] = t_read
+        self.taken_ms[where] = t_ms
+        self._oldest_ms = float(self.taken_ms.min())
