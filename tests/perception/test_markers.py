@@ -18,6 +18,7 @@ from robodress.perception.markers import (
     marker_layout,
     match_markers,
     neighbour_shift,
+    spread_colours,
 )
 from robodress.perception.pointcloud import frame_points
 from robodress.perception.registration import TemplateRegistration
@@ -36,6 +37,31 @@ def test_the_layout_covers_the_garment_and_keeps_colours_apart(sleeve):
     assert D[same].min() == pytest.approx(layout.separation)
     assert layout.separation > 1.5 * 0.05  # six colours: same colours well beyond the spacing
     assert set(layout.colours) == set(range(6))
+
+
+def _smallest_same_colour(D: np.ndarray, colours: np.ndarray) -> np.ndarray:
+    """The 8 smallest distances between dots of one colour, smallest first."""
+    same = np.triu(colours[:, None] == colours[None], 1)
+    return np.sort(D[same])[:8]
+
+
+def test_spreading_the_colours_never_brings_one_colour_closer(sleeve):
+    rng = np.random.default_rng(3)
+    for trial in range(20):
+        points = rng.uniform(-0.2, 0.2, size=(int(rng.integers(8, 60)), 3))
+        D = cdist(points, points)
+        k = int(rng.integers(2, 7))
+        start = rng.integers(k, size=len(points))
+        spread = spread_colours(D, start, k)
+        before, after = _smallest_same_colour(D, start), _smallest_same_colour(D, spread)
+        assert tuple(after) >= tuple(before), trial  # the change only ever raises them
+        assert set(spread) <= set(range(k)) and len(spread) == len(points)
+    # The sleeve's layout: spread against the greedy colouring it starts from.
+    layout = marker_layout(sleeve.vertices, 0.04, 0.015, 6)
+    D = cdist(sleeve.vertices[layout.vertex_ids], sleeve.vertices[layout.vertex_ids])
+    same = (layout.colours[:, None] == layout.colours[None]) & ~np.eye(layout.n_markers, dtype=bool)
+    assert layout.separation == pytest.approx(D[same].min())
+    assert layout.separation > 2.3 * 0.04
 
 
 @pytest.mark.parametrize(
