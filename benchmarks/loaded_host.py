@@ -29,9 +29,8 @@ import statistics
 import time
 
 import numpy as np
+from emulated_runs import connected_run, hold_pose
 
-from robodress.errors import HardwareError
-from robodress.hal.dynamixel.emulator.rig import emulated_backend
 from robodress.hal.dynamixel.tick_reference import TickReference
 from robodress.model import load_rig
 
@@ -39,7 +38,7 @@ from robodress.model import load_rig
 class LastReplyReference(TickReference):
     """The earlier rule, for comparison: the last reply taken is the reference."""
 
-    def take(self, where, ticks, t_read, t_received) -> None:  # noqa: ANN001
+    def take(self, where, ticks, t_read, t_received, above=None) -> None:  # noqa: ANN001
         self.tick[where] = ticks
         self.at_ms[where] = self.taken_ms[where] = 1000.0 * t_read
         self._oldest_ms = float(self.taken_ms.min())
@@ -52,38 +51,22 @@ def _burn(stop) -> None:  # noqa: ANN001
 
 def one_run(rig, reference: str, cycles: int, slack_ms: float) -> dict:  # noqa: ANN001
     """Connect, hold the pose for ``cycles`` cycles; what happened."""
-    be, emu = emulated_backend(rig, mode="process", slack_ms=slack_ms)
-    out: dict = {"reference": reference, "stopped_at": None, "reason": "", "cycles": 0}
-    try:
-        with be:
-            reader = be._reader  # noqa: SLF001 - the tick reference is what this measures
-            if reference == "last":
-                old = reader._ticks  # noqa: SLF001
-                reader._ticks = LastReplyReference(len(be.ids), old.stale_ms)  # noqa: SLF001
-            q = be.read_state().q
-            held = 0
-            for k in range(cycles):
-                try:
-                    held += be.send_positions(q).held  # the cycle's state read failed
-                    be.wait_for_tick()
-                except HardwareError as exc:
-                    out["stopped_at"], out["reason"] = k + 1, str(exc).splitlines()[0]
-                    break
-                out["cycles"] = k + 1
-            out["failed_cycles"] = held
-            # The trace keeps the last 200 reads that failed at their first attempt.
-            firsts = [entry["steps"][0] for entry in reader.trace if entry["steps"]]
-            out["stale_first_replies"] = sum("stale" in s[4] for s in firsts)
-            if out["stopped_at"] is not None:  # what the failed cycles before the stop did
-                out["last_failed_reads"] = [
-                    [f"{1e3 * (s[0] - e['started']):.1f}-{1e3 * (s[1] - e['started']):.1f} ms "
-                     f"{s[2]}: {s[4]}" for s in e["steps"]] for e in list(reader.trace)[-3:]]
-    except HardwareError as exc:
-        out["stopped_at"] = out["stopped_at"] or 0
-        out["reason"] = out["reason"] or str(exc).splitlines()[0]
-    finally:
-        emu.stop()
-    return out
+
+    def body(be, emu, out: dict) -> None:  # noqa: ANN001, ARG001
+        reader = be._reader  # noqa: SLF001 - the tick reference is what this measures
+        if reference == "last":
+            old = reader._ticks  # noqa: SLF001
+            reader._ticks = LastReplyReference(len(be.ids), old.stale_ms)  # noqa: SLF001
+        out["failed_cycles"] = hold_pose(be, be.read_state().q, cycles, out)
+        # The trace keeps the last 200 reads that failed at their first attempt.
+        firsts = [entry["steps"][0] for entry in reader.trace if entry["steps"]]
+        out["stale_first_replies"] = sum("stale" in s[4] for s in firsts)
+        if out["stopped_at"] is not None:  # what the failed cycles before the stop did
+            out["last_failed_reads"] = [
+                [f"{1e3 * (s[0] - e['started']):.1f}-{1e3 * (s[1] - e['started']):.1f} ms "
+                 f"{s[2]}: {s[4]}" for s in e["steps"]] for e in list(reader.trace)[-3:]]
+
+    return connected_run(rig, slack_ms, body, reference=reference, cycles=0)
 
 
 def machine_speed_s() -> float:

@@ -23,9 +23,8 @@ import logging
 import statistics
 
 import numpy as np
+from emulated_runs import connected_run, hold_pose
 
-from robodress.errors import HardwareError
-from robodress.hal.dynamixel.emulator.rig import emulated_backend
 from robodress.model import load_rig
 
 LEARN_CYCLES = 50
@@ -33,36 +32,19 @@ LEARN_CYCLES = 50
 
 def one_run(rig, delay_ms: float, cycles: int, slack_ms: float) -> dict:  # noqa: ANN001
     """Connect, learn the cap, slow the replies, run; what happened."""
-    be, emu = emulated_backend(rig, mode="process", slack_ms=slack_ms)
-    out: dict = {"delay_ms": delay_ms, "stopped_at": None, "reason": ""}
-    try:
-        with be:
-            q = be.read_state().q
-            for _ in range(LEARN_CYCLES):
-                be.send_positions(q)
-                be.wait_for_tick()
-            reader = be._reader  # noqa: SLF001 - the cap is what this measures
-            out["learnt_cap_ms"] = reader.timeout_cap_ms()
-            out["reply_p50_ms"] = float(np.median(be._latencies_ms))  # noqa: SLF001
-            emu.set_reply_delay(1e-3 * delay_ms)
-            for k in range(cycles):
-                try:
-                    be.send_positions(q)
-                    be.wait_for_tick()
-                except HardwareError as exc:
-                    out["stopped_at"], out["reason"] = k + 1, str(exc).splitlines()[0]
-                    break
-                if be.stop_report is not None:
-                    out["stopped_at"], out["reason"] = k + 1, str(be.stop_report)
-                    break
-            out["final_cap_ms"] = reader.timeout_cap_ms()
-            out["backoffs"] = reader.backoffs
-    except HardwareError as exc:
-        out["stopped_at"] = out["stopped_at"] or 0
-        out["reason"] = out["reason"] or str(exc).splitlines()[0]
-    finally:
-        emu.stop()
-    return out
+
+    def body(be, emu, out: dict) -> None:  # noqa: ANN001
+        q = be.read_state().q
+        hold_pose(be, q, LEARN_CYCLES, out)
+        reader = be._reader  # noqa: SLF001 - the cap is what this measures
+        out["learnt_cap_ms"] = reader.timeout_cap_ms()
+        out["reply_p50_ms"] = float(np.median(be._latencies_ms))  # noqa: SLF001
+        emu.set_reply_delay(1e-3 * delay_ms)
+        hold_pose(be, q, cycles, out)
+        out["final_cap_ms"] = reader.timeout_cap_ms()
+        out["backoffs"] = reader.backoffs
+
+    return connected_run(rig, slack_ms, body, delay_ms=delay_ms)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -121,25 +121,27 @@ def spread_colours(
     def spread_key(c: np.ndarray) -> tuple[float, ...]:
         return tuple(np.sort(pair_d[c[rows] == c[cols]])[:depth])
 
+    def candidates(c: np.ndarray, a: int):  # noqa: ANN202 - a generator of recolourings
+        for colour in range(n_colours):  # dot a takes another colour
+            if colour != c[a]:
+                cand = c.copy()
+                cand[a] = colour
+                yield cand
+        for other in np.flatnonzero(c != c[a]):  # or swaps colours with a dot of another
+            cand = c.copy()
+            cand[a], cand[other] = c[other], c[a]
+            yield cand
+
     colours = np.asarray(colours, dtype=np.int64).copy()
     best = spread_key(colours)
     for _ in range(max_rounds):
-        same = (colours[:, None] == colours[None, :]) & (np.arange(k)[:, None] < np.arange(k))
+        same = colours[rows] == colours[cols]
         if not same.any():
             break
-        i, j = np.unravel_index(np.argmin(np.where(same, D, np.inf)), D.shape)
+        closest = int(np.argmin(np.where(same, pair_d, np.inf)))
         top, top_c = best, None
-        for a in (i, j):
-            for b in range(k + n_colours):
-                cand = colours.copy()
-                if b < k:  # swap colours with dot b
-                    if colours[b] == colours[a]:
-                        continue
-                    cand[a], cand[b] = colours[b], colours[a]
-                elif b - k != colours[a]:  # or take colour b - k
-                    cand[a] = b - k
-                else:
-                    continue
+        for a in (rows[closest], cols[closest]):
+            for cand in candidates(colours, a):
                 key = spread_key(cand)
                 if key > top:
                     top, top_c = key, cand
@@ -344,7 +346,6 @@ def match_markers(
     if not ids_out:
         return np.zeros(0, np.int64), np.zeros((0, 3))
     return np.concatenate(ids_out), np.concatenate(pts_out)
-
 
 
 def neighbour_shift(

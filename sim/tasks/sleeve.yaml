@@ -18,7 +18,7 @@ cloth_source: sim
 # depth cannot see; each fit pulls the prior 30 % of the way back. And the sleeve carries
 # coloured dots (one every 4 cm, 3.6 cm across, six colours; `robodress dots sleeve` says
 # where): each dot the colour image shows pins its vertex's place along the cloth.
-# Held-out seeds 100-119, error on the seen vertices / all vertices: 1.43 / 2.24 cm with
+# Held-out seeds 100-119, error on the seen vertices / all vertices: 1.34 / 2.15 cm with
 # the dots, 2.58 / 3.17 cm with depth and the prior alone; camera dressing 59/60 on seeds
 # 0-19, 100-119, 200-219 (benchmarks/README.md). For a garment without dots, set
 # `markers: null`.
