@@ -18,7 +18,7 @@ import sys  # noqa: E402
 from collections.abc import Callable, Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from robodress import __version__  # noqa: E402
+from robodress import __version__, options  # noqa: E402
 from robodress.errors import RobodressError  # noqa: E402
 
 EXIT_USAGE = 2
@@ -63,7 +63,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         args.task,
         seed=args.seed,
         n_vertices=args.vertices,
-        runs_root=Path(args.runs) if args.runs else None,
+        runs_root=args.runs,
         video=args.video,
         viewer=args.viewer,
         studio=args.studio,
@@ -108,30 +108,42 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=0, help="random seed of the planners")
-    p.add_argument("--runs", help="folder for run folders (default: ./runs)")
+    p.add_argument(
+        "--seed", type=options.seed, default=0, help="random seed of the planners (>= 0)"
+    )
+    p.add_argument(
+        "--runs", type=options.folder, help="folder for run folders (default: ./runs; created)"
+    )
     p.add_argument("--json", action="store_true", help="print the verdict as JSON (last line)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = options.Parser(
         prog="robodress",
         description="Dressing control for Dynamixel servo arms, with a MuJoCo twin.",
     )
     parser.add_argument("--version", action="version", version=f"robodress {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    # -v after the subcommand too (a subcommand that does not see it leaves the count alone)
+    verbose = argparse.ArgumentParser(add_help=False)
+    verbose.add_argument(
+        "-v", "--verbose", action="count", default=argparse.SUPPRESS, help="more log output"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    info = sub.add_parser("info", help="describe a rig: joints, limits, effectors, spheres")
+    def command(name: str, help_: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, parents=[verbose], help=help_)
+
+    info = command("info", "describe a rig: joints, limits, effectors, spheres")
     info.add_argument("rig", nargs="?", help="rig MJCF (default: the reference rig)")
     info.set_defaults(func=_cmd_info)
 
-    demo = sub.add_parser("demo", help="dress a sleeve in the MuJoCo twin (headless) and report")
+    demo = command("demo", "dress a sleeve in the MuJoCo twin (headless) and report")
     _add_run_options(demo)
     demo.add_argument("--video", help="MP4 path (default: video.mp4 in the run folder)")
     demo.set_defaults(func=_cmd_demo)
 
-    sim = sub.add_parser("sim", help="run a task in the MuJoCo twin")
+    sim = command("sim", "run a task in the MuJoCo twin")
     sim.add_argument("task", help="a shipped task's name (sleeve, assist) or a task file")
     _add_run_options(sim)
     sim.add_argument("--vertices", type=int, help="garment resolution (vertex count)")
@@ -142,18 +154,22 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--realtime", action="store_true", help="pace the twin to the wall clock")
     sim.set_defaults(func=_cmd_sim)
 
-    run = sub.add_parser("run", help="a hardware-in-the-loop session on a Dynamixel rig")
+    run = command("run", "a hardware-in-the-loop session on a Dynamixel rig")
     from robodress.control.hil_options import add_run_arguments
 
     add_run_arguments(run)
     run.set_defaults(func=_cmd_run)
 
-    dots = sub.add_parser("dots", help="where to put a task's garment dots (plot and table)")
+    dots = command("dots", "where to put a task's garment dots (plot and table)")
     dots.add_argument("task", nargs="?", default="sleeve", help="a shipped task or a task file")
-    dots.add_argument("--out", help="folder for dots.png and dots.csv (default: ./dots-<task>)")
+    dots.add_argument(
+        "--out",
+        type=options.folder,
+        help="folder for dots.png and dots.csv, existing or new (default: ./dots-<task>)",
+    )
     dots.set_defaults(func=_cmd_dots)
 
-    replay = sub.add_parser("replay", help="replay a run folder in the twin (viewer or video)")
+    replay = command("replay", "replay a run folder in the twin (viewer or video)")
     replay.add_argument("run", help="a run folder (with ticks.jsonl and summary.json)")
     replay.add_argument(
         "--video", help="write an MP4 here (default: the viewer if a display exists)"

@@ -44,6 +44,19 @@ class ConfigError(RobodressError):
         super().__init__(text)
 
 
+class OptionError(ConfigError):
+    """A command-line option has a value robodress refuses; the message names the option.
+
+    Args:
+        option: The option as typed, e.g. ``--vertices``.
+        message: What is wrong.
+    """
+
+    def __init__(self, option: str, message: str) -> None:
+        super().__init__(None, option, message)
+        self.args = (f"{option}: {message}",)
+
+
 class ModelError(ConfigError):
     """A rig MJCF cannot be loaded or breaks robodress's conventions."""
 

@@ -16,7 +16,8 @@ from tqdm import tqdm
 
 from robodress.control import runfolder, tasks
 from robodress.control.report import plot_run
-from robodress.control.session import TrialVariation, run_trial
+from robodress.control.session import TrialVariation, check_resolution, check_task, run_trial
+from robodress.model import load_rig
 
 log = logging.getLogger(__name__)
 
@@ -35,16 +36,19 @@ class _Progress:
 
     def __init__(self, task: tasks.Task, enabled: bool) -> None:
         self.labels = [f"{i}:{a.type}" for i, a in enumerate(task.actions)]
-        self.bar = tqdm(
-            total=len(self.labels),
-            unit="action",
-            disable=not enabled,
-            file=sys.stderr,
-            bar_format="{l_bar}{bar:20}| {n}/{total} [{elapsed}]",
-        )
+        self.enabled = enabled
+        self.bar: tqdm | None = None  # drawn at the first tick: nothing before motion
         self.current = None
 
     def __call__(self, tick: int, record: dict[str, Any]) -> None:
+        if self.bar is None:
+            self.bar = tqdm(
+                total=len(self.labels),
+                unit="action",
+                disable=not self.enabled,
+                file=sys.stderr,
+                bar_format="{l_bar}{bar:20}| {n}/{total} [{elapsed}]",
+            )
         label = record["action"]
         if label != self.current:
             if self.current is not None:
@@ -55,6 +59,8 @@ class _Progress:
             self.bar.refresh()
 
     def close(self, completed: bool) -> None:
+        if self.bar is None:
+            return
         if completed:
             self.bar.update(self.bar.total - self.bar.n)
         self.bar.close()
@@ -86,9 +92,19 @@ def run_in_twin(
     realtime: bool = False,
     quiet: bool = False,
 ) -> dict[str, Any]:
-    """Run a task in the twin; returns the verdict (and writes the run folder)."""
+    """Run a task in the twin; returns the verdict (and writes the run folder).
+
+    The task (and ``n_vertices``) is checked against the rig and the scene first: a
+    refused task leaves no run folder and draws no progress bar.
+
+    Raises:
+        ConfigError: The task or ``n_vertices`` is refused (nothing ran).
+    """
     path = tasks.resolve_task_path(task_name)
     task = tasks.load_task(path)
+    rig = load_rig(task.rig)
+    check_task(task, path, rig)
+    check_resolution(task, n_vertices)
     run_dir = runfolder.new_run_dir(task.name, runs_root)
     video_path = Path(video) if video else run_dir / "video.mp4"
     recorder = _video_observer(video_path, quiet)
@@ -100,6 +116,7 @@ def run_in_twin(
     if not quiet:
         print(f"robodress: {task.name} in the MuJoCo twin -> {run_dir}", file=sys.stderr)
     t0 = time.perf_counter()
+    completed = False
     try:
         metrics, ticklog = run_trial(
             task,
@@ -110,17 +127,18 @@ def run_in_twin(
             recorder,
             realtime,
             on_tick=progress,
+            rig=rig,
         )
+        completed = True
     finally:
-        progress.close(completed=True)
+        progress.close(completed=completed)
         if recorder is not None:
             recorder.close()
+        if not completed and progress.bar is None:
+            runfolder.remove_unused(run_dir)  # an error before motion leaves no run folder
     m = metrics.to_json()
     rig_q = [r for r in ticklog.records if "q" in r]
     header = next((r["header"] for r in ticklog.records if "header" in r), {})
-    from robodress.model import load_rig
-
-    rig = load_rig(task.rig)
     plot = plot_run(
         rig_q,
         header.get("joints", rig.joint_names),

@@ -9,6 +9,7 @@ offscreen GL exists, ``video.mp4``.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,16 @@ def new_run_dir(task_name: str, root: Path | None = None) -> Path:
         path = root / f"{task_name}-{stamp}-{n}"
     path.mkdir(parents=True)
     return path
+
+
+def remove_unused(run_dir: Path) -> None:
+    """Delete a run folder nothing ran in: empty, or a tick log with its header alone."""
+    ticks = run_dir / "ticks.jsonl"
+    if any(f != ticks for f in run_dir.iterdir()):
+        return
+    if ticks.exists() and len(ticks.read_text().splitlines()) > 1:
+        return
+    shutil.rmtree(run_dir)
 
 
 def write_summary(run_dir: Path, summary: dict[str, Any]) -> Path:

@@ -10,16 +10,21 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from robodress.errors import ConfigError
+from robodress.yamlfile import read_yaml
 
 TASKS_DIR = Path(__file__).resolve().parents[2] / "sim" / "tasks"
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+#: A joint position [rad] in a pose: a finite number (the rig's range is checked by
+#: :func:`robodress.control.session.check_task`).
+JointValue = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class GarmentSpec(_Strict):
@@ -155,6 +160,7 @@ class SuccessSpec(_Strict):
     feature: str = "armhole"
     limb: list[str] = Field(
         default=["r_wrist_pitch", "r_elbow", "r_shoulder_pitch"],
+        min_length=2,
         description="joints whose anchors make the wrist-elbow-shoulder polyline",
     )
     min_whole_arm_ratio: float = Field(0.8, ge=0.0, le=1.0)
@@ -249,7 +255,7 @@ class Task(_Strict):
     cloth_source: Literal["sim", "camera"] = "sim"
     camera: CameraSpec = CameraSpec()
     start_pose: str = Field(description="a key of `poses`: the pose the scene is built in")
-    poses: dict[str, dict[str, float]] = Field(description="named poses: joint -> [rad]")
+    poses: dict[str, dict[str, JointValue]] = Field(description="named poses: joint -> [rad]")
     actions: list[Action] = Field(min_length=1)
     success: SuccessSpec = SuccessSpec()
 
@@ -305,14 +311,12 @@ def load_task(name_or_path: str | Path) -> Task:
     """Load and validate a task.
 
     Raises:
-        ConfigError: Missing file, bad YAML, or a field that does not validate; the message
-            names the file, the action's index and the field.
+        ConfigError: Missing file, not UTF-8 text, bad YAML, a key given twice, or a field
+            that does not validate; the message names the file, the action's index and the
+            field.
     """
     path = resolve_task_path(name_or_path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(path, None, f"not valid YAML: {exc}") from None
+    raw = read_yaml(path, "task")
     if not isinstance(raw, dict):
         raise ConfigError(path, None, "a task file is a mapping of fields")
     try:

@@ -49,6 +49,7 @@ from robodress.perception.extrinsics import (
 )
 from robodress.safety import JointLimits
 from robodress.tools.common import EXIT_OK, EXIT_PROBLEM, confirm, emit_json, run_tool
+from robodress.yamlfile import read_yaml
 
 #: Grabs one colour image and its intrinsics, quickly: (rgb (h, w, 3) uint8, K (3, 3)).
 Grab = Callable[[], tuple[np.ndarray, np.ndarray]]
@@ -84,10 +85,7 @@ class Sample:
 def read_plan(path: str | Path, rig: RigModel) -> Plan:
     """Read a plan YAML (see the module docstring); errors name the file and the field."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(path, None, f"cannot read the plan: {exc}") from None
+    data = read_yaml(path, "plan")
     if not isinstance(data, dict) or not isinstance(data.get("poses"), list):
         raise ConfigError(path, "poses", "the plan needs a list of poses")
     effector = str(data.get("effector", "r_hand"))

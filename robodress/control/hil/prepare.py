@@ -8,15 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from robodress.control import tasks
-from robodress.control.session import pose_vector
-from robodress.control.world import World, capsule_spheres
+from robodress.control.session import pose_vector, task_world
+from robodress.control.world import World
 from robodress.errors import HardwareError
 from robodress.hal.dynamixel.backend import DynamixelBackend
 from robodress.hal.dynamixel.bus import DynamixelBus
 from robodress.hal.dynamixel.config import HardwareConfig
 from robodress.hal.dynamixel.registers import Register, decode_hardware_error
 from robodress.model import RigModel
-from robodress.planning import ObstacleSpheres
 
 #: Exit codes of a session.
 EXIT_OK, EXIT_FAULT, EXIT_USAGE, EXIT_OPERATOR, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -36,22 +35,7 @@ def cloth_needs(task: tasks.Task) -> list[tuple[int, str]]:
 
 def session_world(task: tasks.Task, rig: RigModel) -> World:
     """The world the actions and the shadow use: the garment template and the body."""
-    from robodress.cloth import make_sleeve  # noqa: PLC0415 - only sessions need the garment
-    from robodress.hal.sim.mannequin import Mannequin  # noqa: PLC0415
-    from robodress.hal.sim.scenes import layout  # noqa: PLC0415
-
-    g = task.garment
-    world = World(
-        garment=make_sleeve(
-            g.radius, g.length, n_vertices=g.n_vertices, interior_depth=g.interior_depth
-        )
-    )
-    if layout(task.scene).has_mannequin:
-        m = Mannequin()
-        world.body_points = {f"mannequin_{k}": np.asarray(v) for k, v in m.points().items()}
-        world.body_capsules = [(c.p0, c.p1, c.radius) for c in m.capsules()]
-        world.obstacles = ObstacleSpheres(*capsule_spheres(world.body_capsules))
-    return world
+    return task_world(task)
 
 
 def precheck(bus: DynamixelBus, config: HardwareConfig) -> np.ndarray:

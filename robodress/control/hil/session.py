@@ -11,6 +11,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from robodress import options
 from robodress.actions.base import ActionContext, ActionPrimitive
 from robodress.actions.solvers import SolverCache
 from robodress.actions.track import Track
@@ -114,6 +115,13 @@ def run_session(
         HardwareError: The servos are not ready (nothing moved).
     """
     out = out or sys.stdout
+    # Every value and file is checked before a port is opened or a scene built.
+    speed_scale = options.check("--speed-scale", speed_scale, options.fraction)
+    max_seconds = options.check("--max-seconds", max_seconds, options.positive)
+    latency_ms = options.check("--latency-ms", latency_ms, options.non_negative)
+    slack_ms = options.check("--slack-ms", slack_ms, options.non_negative)
+    runs_root = options.check("--runs", runs_root, options.folder)
+    seed = options.check("--seed", seed, options.seed)
     task_path = tasks.resolve_task_path(task)
     t = tasks.load_task(task_path)
     camera_cloth = t.cloth_source == "camera"
@@ -127,6 +135,7 @@ def run_session(
             "twin's cloth in lockstep, which this session was told not to run",
         )
     rig = load_rig(t.rig)
+    check_task(t, task_path, rig)
     config = load_hw_config(hw_config, rig)
     if camera_cloth and config.file.camera is None:
         raise ConfigError(
@@ -144,7 +153,6 @@ def run_session(
         world = world_from_scene(scene, rig)
     else:
         world = session_world(t, rig)
-    check_task(t, task_path, rig, world)
     root = (
         runs_root
         if runs_root is not None
@@ -437,6 +445,7 @@ def main_run(args: Any) -> int:
             runs_root=Path(args.runs) if args.runs else None,
             latency_ms=args.latency_ms,
             slack_ms=args.slack_ms,
+            seed=args.seed,
         )
     except ConfigError as exc:
         print(f"robodress run: error: {exc}", file=sys.stderr)

@@ -8,7 +8,8 @@ servo's Homing Offset register (``servo``) or on the host (``host``), never both
 
 :func:`load_hw_config` checks everything against the rig (unknown model,
 duplicate ids, a joint missing from the MJCF, limits outside the MJCF's or the
-servo's range, a missing calibration) and raises :class:`ConfigError` naming
+servo's range, a missing calibration, a baud the servos do not have, a control
+rate whose bus cycle does not fit in the period) and raises :class:`ConfigError` naming
 the file and the field. File writers are atomic and keep a ``.bak`` copy.
 """
 
@@ -27,14 +28,19 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from robodress.errors import ConfigError, UnknownNameError
+from robodress.hal.dynamixel.cycle import CYCLE_SHARE, cycle_time
 from robodress.hal.dynamixel.registers import (
+    BAUD_RATES,
     EXTENDED_POSITION_RANGE,
     ControlTable,
+    Register,
     control_table,
     known_models,
 )
+from robodress.hal.dynamixel.state_block import plan_state_layout
 from robodress.hal.dynamixel.units import TickMap
 from robodress.model.rig import RigModel
+from robodress.yamlfile import read_yaml
 
 log = logging.getLogger(__name__)
 
@@ -196,12 +202,7 @@ class HardwareConfig:
 
 # --- files ---------------------------------------------------------------------------------
 def _read_yaml(path: Path, what: str) -> dict:
-    if not path.is_file():
-        raise ConfigError(path, None, f"no such {what} file")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(path, None, f"not valid YAML: {exc}") from None
+    data = read_yaml(path, what)
     if not isinstance(data, dict):
         raise ConfigError(path, None, f"a {what} file is a YAML mapping")
     return data
@@ -299,6 +300,7 @@ def load_hw_config(path: str | Path, rig: RigModel) -> HardwareConfig:
     cal = read_calibration(cal_path)
     joints = _check_joints(cfg, cal, path, cal_path, rig)
     _check_gripper(cfg, path, rig)
+    _check_bus(cfg, joints, path, rig)
     s = cfg.safety
     if s.temperature_warn_c > s.temperature_stop_c:
         raise ConfigError(path, "safety.temperature_warn_c", "must not exceed temperature_stop_c")
@@ -371,6 +373,36 @@ def _check_joints(
     if missing:
         raise ConfigError(path, "joints", f"the rig's joints {missing} have no servo")
     return out
+
+
+#: Adapter latency [ms] assumed when a config does not state it (an FTDI timer set to 1 ms).
+DEFAULT_LATENCY_MS = 1.0
+
+
+def _check_bus(cfg: HwConfigFile, joints: list[ServoJoint], path: Path, rig: RigModel) -> None:
+    """The baud is one the servos have; one cycle fits in the control period."""
+    bauds = sorted(BAUD_RATES.values())
+    if cfg.baud not in bauds:
+        raise ConfigError(path, "baud", f"{cfg.baud} is not a line speed of the servos "
+                          f"(valid: {', '.join(str(b) for b in bauds)})")
+    tables = [j.table for j in joints]
+    try:
+        layout = plan_state_layout(tables, cfg.state_read)
+    except ConfigError as exc:
+        raise ConfigError(path, "state_read", str(exc).split(": ", 1)[-1]) from None
+    goal = tables[0].spec(Register.GOAL_POSITION).size
+    latency = DEFAULT_LATENCY_MS if cfg.latency_ms is None else cfg.latency_ms
+    cycle = cycle_time(len(joints), layout.size, goal, cfg.baud, cfg.return_delay_us, latency)
+    rate = cfg.control_rate_hz or rig.control_rate_hz
+    budget = CYCLE_SHARE * 1e3 / rate
+    if cycle.total_ms > budget:
+        field = "control_rate_hz" if cfg.control_rate_hz else "baud"
+        raise ConfigError(path, field, f"one cycle takes {cycle.total_ms:.2f} ms at {cfg.baud} "
+                          f"baud ({cycle.wire_ms:.2f} ms on the wire, {cycle.return_delay_ms:.2f} "
+                          f"ms return delays, {cycle.latency_ms:.2f} ms adapter latency), more "
+                          f"than {CYCLE_SHARE:.0%} of the {1e3 / rate:.2f} ms period at {rate:g} "
+                          f"Hz; the most this bus allows is "
+                          f"{CYCLE_SHARE * 1e3 / cycle.total_ms:.0f} Hz")
 
 
 def _check_gripper(cfg: HwConfigFile, path: Path, rig: RigModel) -> None:
