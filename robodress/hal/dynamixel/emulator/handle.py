@@ -152,6 +152,10 @@ class Emulator:
         """Every Goal Position write per servo since the last call: (time [s], ticks)."""
         return self.call("goal_log", clear)  # type: ignore[return-value]
 
+    def torque_log(self, clear: bool = True) -> dict[int, list[tuple[float, int]]]:
+        """Every Torque Enable write per servo since the last call: (time [s], value)."""
+        return self.call("torque_log", clear)  # type: ignore[return-value]
+
     def stats(self) -> dict[str, int]:
         return self.call("stats")  # type: ignore[return-value]
 

@@ -148,6 +148,14 @@ class _Control:
                 s.goal_log.clear()
         return out
 
+    def torque_log(self, clear: bool = True) -> dict[int, list[tuple[float, int]]]:
+        out = {}
+        for i, s in self._chain.servos.items():
+            out[i] = list(s.torque_log)
+            if clear:
+                s.torque_log.clear()
+        return out
+
     def stats(self) -> dict[str, int]:
         return asdict(self._chain.stats)
 

@@ -100,6 +100,8 @@ class EmulatedServo:
     boot_until: float = 0.0
     goal_log: list[GoalWrite] = field(default_factory=list)
     log_goals: bool = True
+    #: Every Torque Enable write that reached the servo: (time [s], value).
+    torque_log: list[tuple[float, int]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.table = control_table(self.spec.model)
@@ -367,6 +369,8 @@ class EmulatedServo:
     def _after_write(self, touched: list[str]) -> None:
         if "Goal Position" in touched and self.log_goals:
             self.goal_log.append(GoalWrite(self.now, self.get(Register.GOAL_POSITION)))
+        if "Torque Enable" in touched:
+            self.torque_log.append((self.now, self.get(Register.TORQUE_ENABLE)))
         if "Torque Enable" in touched and not self.torque_on:
             self._vel = 0.0
         if "Torque Enable" in touched and self.torque_on:
