@@ -34,14 +34,17 @@ VERDICT_KEYS = (
 class _Progress:
     """A progress bar over the action queue, showing the current action and sim time."""
 
-    def __init__(self, task: tasks.Task, enabled: bool) -> None:
+    def __init__(self, task: tasks.Task, enabled: bool, heading: str = "") -> None:
         self.labels = [f"{i}:{a.type}" for i, a in enumerate(task.actions)]
         self.enabled = enabled
+        self.heading = heading
         self.bar: tqdm | None = None  # drawn at the first tick: nothing before motion
         self.current = None
 
     def __call__(self, tick: int, record: dict[str, Any]) -> None:
         if self.bar is None:
+            if self.enabled and self.heading:
+                print(self.heading, file=sys.stderr)
             self.bar = tqdm(
                 total=len(self.labels),
                 unit="action",
@@ -112,9 +115,9 @@ def run_in_twin(
         from robodress.hal.sim.viewers import open_viewer  # the twin's viewers
 
         recorder = open_viewer(studio=studio)
-    progress = _Progress(task, enabled=not quiet)
-    if not quiet:
-        print(f"robodress: {task.name} in the MuJoCo twin -> {run_dir}", file=sys.stderr)
+    progress = _Progress(
+        task, enabled=not quiet, heading=f"robodress: {task.name} in the MuJoCo twin -> {run_dir}"
+    )
     t0 = time.perf_counter()
     completed = False
     try:

@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from robodress import options
 from robodress.errors import ConfigError, RobodressError
 from robodress.hal.dynamixel.bus import SUPPORTED_BAUDS, DynamixelBus
 from robodress.hal.dynamixel.config import HardwareConfig, HwConfigFile, load_hw_config
@@ -70,11 +71,14 @@ def add_bus_arguments(
         parser.add_argument("--rig", help="rig MJCF (default: the reference rig)")
     parser.add_argument(
         "--latency-ms",
-        type=float,
+        type=options.non_negative,
         help="the adapter's latency [ms] (default: the FTDI latency timer, else 1)",
     )
     parser.add_argument(
-        "--slack-ms", type=float, default=1.0, help="added to every packet timeout [ms]"
+        "--slack-ms",
+        type=options.non_negative,
+        default=1.0,
+        help="added to every packet timeout [ms]",
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
 

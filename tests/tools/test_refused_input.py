@@ -315,3 +315,17 @@ def test_the_torque_log_sees_torque_switched_on(rig_bus):
     assert [v for _, v in log[1]] == [1] and not any(log[i] for i in log if i != 1)
     with pytest.raises(AssertionError):
         assert_nothing_moved(rig_bus)
+
+
+def test_an_error_found_before_motion_leaves_no_run_folder(tmp_path, capsys, monkeypatch):
+    """A valid task whose scene then fails to build: the run folder made for it goes again."""
+    import robodress.hal.sim as sim
+    from robodress.errors import SimulationError
+
+    def no_scene(*_args, **_kwargs):
+        raise SimulationError("the sleeve scene does not compile: (made to fail)")
+
+    monkeypatch.setattr(sim, "build_scene", no_scene)
+    runs = tmp_path / "runs"
+    refused(capsys, ["sim", "sleeve", "--runs", str(runs)], ["sleeve scene does not compile"])
+    assert not runs.exists() or list(runs.iterdir()) == []
