@@ -1,9 +1,12 @@
 """``robodress-scan``: find the servos on a port across baud rates and compare with a config.
 
 Each line speed gets one broadcast ping that waits only as long as ids up to
-``--max-id`` need (about 3 ms per id), then every servo found is pinged on its
-own to catch garbled replies (two servos sharing an id answer on top of each
-other). With ``--hw`` the result is compared with the config: servos missing,
+``--max-id`` need (about 3 ms per id), then every servo found is pinged and its
+Present Position read on its own to catch garbled replies: two servos sharing an
+id answer on top of each other, which garbles a reply wherever they differ (the
+model in a ping, the position in a read). A broadcast reply that fails its CRC
+names its id too. Such ids are reported as duplicates, never as extra or missing
+servos. With ``--hw`` the result is compared with the config: servos missing,
 extra, at the wrong baud or of the wrong model. A config that does not validate
 yet (no calibration on a new rig) is fine here: only its port, baud and joints
 are read.
@@ -13,15 +16,18 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 from dynamixel_sdk import COMM_RX_CORRUPT
 
+from robodress.errors import UnknownNameError
 from robodress.hal.dynamixel.bus import DynamixelBus, PingInfo
 from robodress.hal.dynamixel.config import HwConfigFile, read_hw_config_file
-from robodress.hal.dynamixel.registers import control_table
+from robodress.hal.dynamixel.crc import crc16
+from robodress.hal.dynamixel.registers import Register, control_table
 from robodress.tools.common import (
     DEFAULT_BAUDS,
     EXIT_OK,
@@ -107,6 +113,54 @@ def ping_result(bus: DynamixelBus, dxl_id: int) -> int:
     return int(result)
 
 
+def read_result(bus: DynamixelBus, info: PingInfo) -> int:
+    """The SDK's result of one Present Position read without retries (0 when not known)."""
+    try:
+        spec = control_table(info.model or str(info.model_number)).spec(Register.PRESENT_POSITION)
+    except UnknownNameError:
+        return 0
+    bus.port.is_using = False
+    try:
+        _, result, _ = bus.ph.readTxRx(bus.port, info.dxl_id, spec.address, spec.size)
+    finally:
+        bus.port.is_using = False
+    return int(result)
+
+
+#: A ping's status packet: header (4), id, length (2), instruction, error, model (2),
+#: firmware, CRC (2).
+_PING_STATUS_LENGTH = 14
+
+
+def garbled_ping_ids(raw: bytes) -> list[int]:
+    """Ids of the ping status packets in ``raw`` whose CRC fails (two servos on one id)."""
+    ids, k = [], raw.find(b"\xff\xff\xfd\x00")
+    while k >= 0 and k + _PING_STATUS_LENGTH <= len(raw):
+        packet = raw[k : k + _PING_STATUS_LENGTH]
+        if crc16(packet[:-2]) != packet[-2] | packet[-1] << 8 and packet[4] not in ids:
+            ids.append(packet[4])
+        k = raw.find(b"\xff\xff\xfd\x00", k + 4)
+    return ids
+
+
+@contextmanager
+def _recording(bus: DynamixelBus) -> Iterator[bytearray]:
+    """Every byte the port reads while inside, in order."""
+    seen = bytearray()
+    read = bus.port.readPort
+
+    def recorded(length: int) -> bytes:
+        data = read(length)
+        seen.extend(data)
+        return data
+
+    bus.port.readPort = recorded  # type: ignore[method-assign]
+    try:
+        yield seen
+    finally:
+        del bus.port.readPort  # back to the class's method
+
+
 def scan_bus(
     bus: DynamixelBus, bauds: Sequence[int], max_id: int = 252, verify: int = 2
 ) -> tuple[list[PingInfo], list[tuple[int, int]]]:
@@ -116,7 +170,7 @@ def scan_bus(
         bus: An open bus (left at its original speed).
         bauds: Line speeds to try [bit/s].
         max_id: Highest id the broadcast ping waits for.
-        verify: Unicast pings per servo found (0 skips the check for shared ids).
+        verify: Unicast pings and reads per servo found (0 skips the check for shared ids).
     """
     original = bus.baud
     found: list[PingInfo] = []
@@ -124,10 +178,14 @@ def scan_bus(
     try:
         for baud in bauds:
             bus.set_line_speed(baud)
-            answers = bus.broadcast_ping(max_id)
+            with _recording(bus) as raw:
+                answers = bus.broadcast_ping(max_id)
+            shared = [i for i in garbled_ping_ids(bytes(raw)) if i not in answers]
+            garbled += [(i, baud) for i in shared]
             for dxl_id in sorted(answers):
                 found.append(answers[dxl_id])
                 results = [ping_result(bus, dxl_id) for _ in range(verify)]
+                results += [read_result(bus, answers[dxl_id]) for _ in range(verify)]
                 if COMM_RX_CORRUPT in results:
                     garbled.append((dxl_id, baud))
     finally:
@@ -142,9 +200,12 @@ def compare_with_config(report: ScanReport, config: HwConfigFile) -> None:
     for s in report.servos:
         by_id.setdefault(s.dxl_id, []).append(s)
     wanted = {e.id: e for e in config.joints}
+    shared = {i for i, _ in report.garbled}  # reported as duplicates, not missing or extra
     for e in config.joints:
         expected = control_table(e.model)
         hits = by_id.get(e.id, [])
+        if not hits and e.id in shared:
+            continue
         if not hits:
             report.missing.append({"id": e.id, "joint": e.joint, "model": expected.model})
             continue
@@ -168,7 +229,7 @@ def compare_with_config(report: ScanReport, config: HwConfigFile) -> None:
                     "expected": expected.model,
                 }
             )
-    report.extra = [s for s in report.servos if s.dxl_id not in wanted]
+    report.extra = [s for s in report.servos if s.dxl_id not in wanted and s.dxl_id not in shared]
 
 
 def _duplicates(servos: list[PingInfo], garbled: list[tuple[int, int]]) -> list[int]:

@@ -241,3 +241,30 @@ def test_only_a_late_wake_up_with_packets_waiting_is_credited():
     assert unobserved_time(0.008, 0.01, True) == 0.0  # on time
     assert unobserved_time(0.2, 0.01, True) == pytest.approx(0.19 - LATE_SLACK_S)
     assert unobserved_time(0.2, 0.01, False) == 0.0  # the host was silent: that counts
+
+
+def test_two_servos_on_one_id_obey_together_and_answer_on_top_of_each_other():
+    from dynamixel_sdk import COMM_RX_CORRUPT
+
+    from robodress.hal.dynamixel.emulator.chain import collide
+
+    assert collide([b"\xff\x0f", b"\xff\x0f"]) == b"\xff\x0f"  # the same bytes read as one
+    assert collide([b"\xff\x0f", b"\x3c\xf0", b""]) == b"\x3c\x00"  # a wired AND elsewhere
+    specs = [ServoSpec(1, "XM430-W350", 1000), ServoSpec(1, "XM430-W350", 3000),
+             ServoSpec(2, "XM430-W350", 2000)]
+    with Emulator(specs, mode="thread") as emu:
+        port = PortHandler(emu.port)
+        assert port.openPort() and port.setBaudRate(1_000_000)
+        ph = PacketHandler(2.0)
+        try:
+            assert ph.ping(port, 1) == (1020, COMM_SUCCESS, 0)  # same model: the pings agree
+            assert ph.read4ByteTxRx(port, 1, 132)[1] == COMM_RX_CORRUPT  # the positions do not
+            assert ph.write1ByteTxRx(port, 1, 64, 1)[1] == COMM_SUCCESS
+            log = emu.torque_log()
+            assert [v for _, v in log[1]] == [1, 1] and log[2] == []  # both servos on id 1
+            # Renumbering a servo onto an id in use makes a pair; no servo vanishes.
+            assert ph.write1ByteTxRx(port, 2, 7, 1)[1] == COMM_SUCCESS
+            assert emu.ids() == [1] and ph.ping(port, 2)[1] == COMM_RX_TIMEOUT
+            assert ph.read4ByteTxRx(port, 1, 132)[1] == COMM_RX_CORRUPT
+        finally:
+            port.closePort()

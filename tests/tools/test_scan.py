@@ -146,3 +146,34 @@ def test_the_console_script_prints_json_as_its_last_line(rig, ref_config, tmp_pa
     out = json.loads(done.stdout.strip().splitlines()[-1])
     assert sorted(s["id"] for s in out["servos"]) == sorted(ref_config.ids)
     assert {s["baud"] for s in out["servos"]} == {ref_config.file.baud}
+
+
+def test_two_servos_on_one_id_are_named_as_duplicates(rig, ref_config, tmp_path, capsys):
+    from robodress.hal.dynamixel.emulator.rig import specs_for_config
+
+    # A new XL430 left on id 5 beside the rig's XM430 there, and a second XM430 on id 12
+    # (same model and firmware: the ping replies agree, the positions do not).
+    specs = specs_for_config(ref_config, rig.home)
+    specs += [ServoSpec(5, "XL430-W250", 100), ServoSpec(12, "XM540-W270", 3900)]
+    with Emulator(specs, mode="thread") as emu:
+        hw = config_copy(tmp_path, emu.port)
+        argv = ["--hw", str(hw), "--baud", "1000000", "--max-id", "20", *FAST]
+        assert main([*argv, "--json"]) == 1
+        out = last_json(capsys)
+        assert out["duplicates"] == [5, 12] and not out["ok"]
+        assert out["extra"] == [] and out["missing"] == [] and out["wrong_model"] == []
+        assert main(argv) == 1
+    text = capsys.readouterr().out
+    assert "duplicate id 5: two servos answer to it" in text
+    assert "duplicate id 12: two servos answer to it" in text
+    assert "extra" not in text and "missing" not in text
+
+
+def test_a_shared_id_is_found_without_a_config(capsys):
+    specs = [ServoSpec(1, "XM430-W350", 1000), ServoSpec(1, "XM430-W350", 3000),
+             ServoSpec(2, "XM430-W350", 2000)]
+    with Emulator(specs, mode="thread") as emu:
+        argv = ["--port", emu.port, "--baud", "1000000", "--max-id", "5", "--json", *FAST]
+        assert main(argv) == 1
+    out = last_json(capsys)
+    assert out["duplicates"] == [1] and {s["id"] for s in out["servos"]} == {1, 2}

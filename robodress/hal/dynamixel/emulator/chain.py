@@ -8,6 +8,11 @@ Read reply is one unstuffed packet in which each servo appends
 (Fast) Sync Read each servo answers after the one before it, so a silent
 servo also silences the ones after it in the list.
 
+Two servos may share an id (:attr:`ServoChain.twins`, as when a new servo keeps its
+factory id): both obey every instruction to that id and answer together, their status
+packets colliding on the wire as a wired AND of the bytes (identical packets pass
+unharmed; packets that differ, e.g. in Present Position, fail their CRC).
+
 Faults (all per reply, drawn from a seeded ``random.Random``): dropped replies,
 corrupted replies (one byte flipped), late replies (held back and sent just
 before the next reply, after the host gave up on them), a silenced servo,
@@ -27,6 +32,27 @@ from robodress.hal.dynamixel.emulator.servo import (
     ServoSpec,
 )
 from robodress.hal.dynamixel.registers import FAST_SYNC_READ_MIN_FIRMWARE
+
+#: The servos that hear an instruction, by id (more than one where servos share an id).
+Listening = dict[int, list[EmulatedServo]]
+
+
+def collide(packets: list[bytes]) -> bytes:
+    """What the host reads when these status packets go on the wire at once (wired AND).
+
+    Identical packets read as one; where they differ the bytes mix, and the CRC fails.
+    """
+    packets = [x for x in packets if x]
+    if not packets:
+        return b""
+    if all(x == packets[0] for x in packets[1:]):
+        return packets[0]
+    size = max(len(x) for x in packets)
+    out = bytearray(b"\xff" * size)
+    for x in packets:
+        for k, byte in enumerate(x):
+            out[k] &= byte
+    return bytes(out)
 
 
 @dataclass
@@ -56,6 +82,8 @@ class ServoChain:
 
     servos: dict[int, EmulatedServo]
     rng: random.Random
+    #: Further servos on an id that ``servos`` already has, by id.
+    twins: dict[int, list[EmulatedServo]] = field(default_factory=dict)
     faults: FaultConfig = field(default_factory=FaultConfig)
     stats: ChainStats = field(default_factory=ChainStats)
     boot_time: float = 0.0
@@ -65,8 +93,33 @@ class ServoChain:
 
     @classmethod
     def build(cls, specs: list[ServoSpec], now: float, seed: int = 0) -> ServoChain:
-        servos = {s.dxl_id: EmulatedServo(s, now) for s in specs}
-        return cls(servos, random.Random(seed))
+        """A chain of ``specs``; a repeated id makes servos that share it (twins)."""
+        chain = cls({}, random.Random(seed))
+        for spec in specs:
+            chain._attach(EmulatedServo(spec, now))
+        return chain
+
+    @property
+    def every_servo(self) -> list[EmulatedServo]:
+        """Every servo on the bus, those sharing an id included."""
+        return [*self.servos.values(), *(t for ts in self.twins.values() for t in ts)]
+
+    def _attach(self, s: EmulatedServo) -> None:
+        if s.dxl_id in self.servos:
+            self.twins.setdefault(s.dxl_id, []).append(s)
+        else:
+            self.servos[s.dxl_id] = s
+
+    def _detach(self, s: EmulatedServo, dxl_id: int) -> None:
+        shared = self.twins.get(dxl_id, [])
+        if self.servos.get(dxl_id) is s:
+            del self.servos[dxl_id]
+            if shared:
+                self.servos[dxl_id] = shared.pop(0)
+        elif s in shared:
+            shared.remove(s)
+        if not shared:
+            self.twins.pop(dxl_id, None)
 
     def unobserved(self, seconds: float, since: float) -> None:
         """Credit every servo's Bus Watchdog with time the emulator could not listen.
@@ -75,7 +128,7 @@ class ServoChain:
             seconds: How long it could not listen [s].
             since: When that began [s]; a trip already due then is recorded first.
         """
-        for servo in self.servos.values():
+        for servo in self.every_servo:
             servo.update(since)
             servo.unobserved(seconds)
 
@@ -86,24 +139,27 @@ class ServoChain:
         if not ins.crc_ok:
             self.stats.bad_crc += 1
             return b""
-        listening = {
-            s.dxl_id: s for s in self.servos.values() if s.baud == baud and s.answers(now)
-        }
+        listening: dict[int, list[EmulatedServo]] = {}
+        for s in self.every_servo:
+            if s.baud == baud and s.answers(now):
+                listening.setdefault(s.dxl_id, []).append(s)
         if not listening:
             self.stats.wrong_baud += 1
             return b""
         code = ins.instruction
         if ins.dxl_id != p.BROADCAST_ID:
-            servo = listening.get(ins.dxl_id)
-            if servo is None:
-                return b""
-            servo.touch(now)
-            return self._unicast(servo, ins, now)
-        for s in listening.values():
-            s.update(now)
+            group = listening.get(ins.dxl_id, [])
+            for servo in group:
+                servo.touch(now)
+            return collide([self._unicast(servo, ins, now) for servo in group])
+        for group in listening.values():
+            for s in group:
+                s.update(now)
         if code == p.PING:
-            return b"".join(self._reply(s, s.error_byte, self._ping_params(s))
-                            for s in sorted(listening.values(), key=lambda s: s.dxl_id))
+            return b"".join(
+                collide([self._reply(s, s.error_byte, self._ping_params(s)) for s in group])
+                for _, group in sorted(listening.items())
+            )
         if code in (p.SYNC_READ, p.FAST_SYNC_READ):
             return self._sync_read(ins, listening, now, fast=code == p.FAST_SYNC_READ)
         if code == p.SYNC_WRITE:
@@ -113,8 +169,9 @@ class ServoChain:
         elif code == p.BULK_WRITE:
             self._bulk_write(ins, listening, now)
         elif code == p.REBOOT:
-            for s in listening.values():
-                s.reboot(now, self.boot_time)
+            for group in listening.values():
+                for s in group:
+                    s.reboot(now, self.boot_time)
         return b""
 
     def _unicast(self, s: EmulatedServo, ins: p.Instruction, now: float) -> bytes:
@@ -137,8 +194,8 @@ class ServoChain:
                 self.stats.rejected_writes += 1
             reply = self._reply(s, err | s.error_byte, dxl_id=old_id) if level >= 2 else b""
             if s.dxl_id != old_id:  # the new id takes effect after the status packet
-                self.servos.pop(old_id, None)
-                self.servos[s.dxl_id] = s
+                self._detach(s, old_id)
+                self._attach(s)
             return reply
         if code == p.REBOOT:
             reply = self._reply(s, 0) if level >= 2 else b""
@@ -153,7 +210,7 @@ class ServoChain:
 
     # --- group instructions --------------------------------------------------------------
     def _sync_read(
-        self, ins: p.Instruction, listening: dict[int, EmulatedServo], now: float, fast: bool
+        self, ins: p.Instruction, listening: Listening, now: float, fast: bool
     ) -> bytes:
         params = ins.params
         if len(params) < 5:
@@ -161,16 +218,19 @@ class ServoChain:
         address, length = params[0] | params[1] << 8, params[2] | params[3] << 8
         ids = list(params[4:])
         for i in ids:
-            if i in listening:
-                listening[i].touch(now)
+            for s in listening.get(i, []):
+                s.touch(now)
         if not fast:
             out = bytearray()
             for i in ids:
-                s = listening.get(i)
-                if s is None or s.status_return_level < 1:
+                group = [s for s in listening.get(i, []) if s.status_return_level >= 1]
+                if not group:
                     break  # the next servo waits for this one's status packet
-                err, data = s.read(address, length)
-                out += self._reply(s, err | s.error_byte, data)
+                replies = []
+                for s in group:
+                    err, data = s.read(address, length)
+                    replies.append(self._reply(s, err | s.error_byte, data))
+                out += collide(replies)
             return bytes(out)
         # Fast Sync Read: one packet, each servo appends its part; unstuffed.
         total_len = 1 + (length + 4) * len(ids)
@@ -178,21 +238,24 @@ class ServoChain:
         packet.append(p.STATUS)
         crc = p.crc16(packet)
         for i in ids:
-            s = listening.get(i)
-            if s is None or s.spec.firmware < FAST_SYNC_READ_MIN_FIRMWARE:
+            group = listening.get(i, [])
+            if not group or any(s.spec.firmware < FAST_SYNC_READ_MIN_FIRMWARE for s in group):
                 break
-            err, data = s.read(address, length)
-            part = bytes((err | s.error_byte, i)) + data
-            crc = p.crc16(part, crc)  # the CRC runs over the whole packet so far
-            seal = bytes((crc & 0xFF, crc >> 8))
-            packet += part + seal
-            crc = p.crc16(seal, crc)
+            parts = []
+            for s in group:
+                err, data = s.read(address, length)
+                part = bytes((err | s.error_byte, i)) + data
+                seal_crc = p.crc16(part, crc)  # the CRC runs over the whole packet so far
+                parts.append(part + bytes((seal_crc & 0xFF, seal_crc >> 8)))
+            chunk = collide(parts)
+            packet += chunk
+            crc = p.crc16(chunk, crc)
         if len(packet) == 8:
             return b""  # the first servo did not answer: nothing on the bus
         # An incomplete packet stops where the chain broke: the host times out on it.
         return self._fault(bytes(packet))
 
-    def _sync_write(self, ins: p.Instruction, listening: dict[int, EmulatedServo], now: float):
+    def _sync_write(self, ins: p.Instruction, listening: Listening, now: float):
         params = ins.params
         if len(params) < 4:
             return
@@ -200,34 +263,35 @@ class ServoChain:
         body = params[4:]
         step = 1 + length
         for k in range(0, len(body) - step + 1, step):
-            s = listening.get(body[k])
-            if s is not None:
+            for s in listening.get(body[k], []):
                 s.touch(now)
                 if s.write(address, body[k + 1 : k + step]):
                     self.stats.rejected_writes += 1
 
-    def _bulk_read(self, ins: p.Instruction, listening: dict[int, EmulatedServo], now: float):
+    def _bulk_read(self, ins: p.Instruction, listening: Listening, now: float):
         out = bytearray()
         params = ins.params
         for k in range(0, len(params) - 4, 5):
-            s = listening.get(params[k])
-            if s is None:
+            group = listening.get(params[k], [])
+            if not group:
                 break
-            s.touch(now)
             address = params[k + 1] | params[k + 2] << 8
             length = params[k + 3] | params[k + 4] << 8
-            err, data = s.read(address, length)
-            out += self._reply(s, err | s.error_byte, data)
+            replies = []
+            for s in group:
+                s.touch(now)
+                err, data = s.read(address, length)
+                replies.append(self._reply(s, err | s.error_byte, data))
+            out += collide(replies)
         return bytes(out)
 
-    def _bulk_write(self, ins: p.Instruction, listening: dict[int, EmulatedServo], now: float):
+    def _bulk_write(self, ins: p.Instruction, listening: Listening, now: float):
         params, k = ins.params, 0
         while k + 5 <= len(params):
             address = params[k + 1] | params[k + 2] << 8
             length = params[k + 3] | params[k + 4] << 8
-            s = listening.get(params[k])
             data = params[k + 5 : k + 5 + length]
-            if s is not None:
+            for s in listening.get(params[k], []):
                 s.touch(now)
                 if s.write(address, data):
                     self.stats.rejected_writes += 1

@@ -141,17 +141,17 @@ class _Control:
         s._set("Firmware Version", firmware)  # noqa: SLF001
 
     def goal_log(self, clear: bool = True) -> dict[int, list[tuple[float, int]]]:
-        out = {}
-        for i, s in self._chain.servos.items():
-            out[i] = [(g.t, g.ticks) for g in s.goal_log]
+        out: dict[int, list[tuple[float, int]]] = {}
+        for s in self._chain.every_servo:  # servos sharing an id share its list
+            out.setdefault(s.dxl_id, []).extend((g.t, g.ticks) for g in s.goal_log)
             if clear:
                 s.goal_log.clear()
         return out
 
     def torque_log(self, clear: bool = True) -> dict[int, list[tuple[float, int]]]:
-        out = {}
-        for i, s in self._chain.servos.items():
-            out[i] = list(s.torque_log)
+        out: dict[int, list[tuple[float, int]]] = {}
+        for s in self._chain.every_servo:
+            out.setdefault(s.dxl_id, []).extend(s.torque_log)
             if clear:
                 s.torque_log.clear()
         return out
@@ -191,7 +191,7 @@ class BusServer:
         self.options = options
         self.chain = ServoChain.build(specs, time.monotonic(), options.seed)
         self.chain.boot_time = options.boot_time
-        for s in self.chain.servos.values():
+        for s in self.chain.every_servo:
             s.log_goals = options.log_goals
         self.control = _Control(self)
         self.lock = threading.Lock()
