@@ -16,7 +16,8 @@ from tqdm import tqdm
 
 from robodress.control import runfolder, tasks
 from robodress.control.report import plot_run
-from robodress.control.session import TrialVariation, check_resolution, check_task, run_trial
+from robodress.control.session import TrialVariation, run_trial
+from robodress.control.task_check import check_resolution, check_task
 from robodress.model import load_rig
 
 log = logging.getLogger(__name__)

@@ -23,7 +23,7 @@ class _Strict(BaseModel):
 
 
 #: A joint position [rad] in a pose: a finite number (the rig's range is checked by
-#: :func:`robodress.control.session.check_task`).
+#: :func:`robodress.control.task_check.check_task`).
 JointValue = Annotated[float, Field(allow_inf_nan=False)]
 
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from robodress.control import tasks
-from robodress.control.session import pose_vector, task_world
+from robodress.control.session import pose_vector
+from robodress.control.task_check import task_world
 from robodress.control.world import World
 from robodress.errors import HardwareError
 from robodress.hal.dynamixel.backend import DynamixelBackend

@@ -44,12 +44,12 @@ from robodress.control.session import (
     TrialObserver,
     TrialVariation,
     build_actions,
-    check_task,
     final_metrics,
     pose_vector,
     scene_params,
     world_from_scene,
 )
+from robodress.control.task_check import check_task
 from robodress.errors import ConfigError, RobodressError
 from robodress.hal.dynamixel.bus import DynamixelBus
 from robodress.hal.dynamixel.config import load_hw_config
