@@ -82,3 +82,38 @@ def test_bad_yaml_is_reported(tmp_path):
     path = write(tmp_path, "name: [unclosed")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_task(path)
+
+
+def test_every_shipped_task_resolves_on_its_rig_and_scene(rig):
+    from robodress.control.task_check import check_task, task_world
+
+    for name in shipped_tasks():
+        task = load_task(name)
+        check_task(task, None, rig)
+        world = task_world(task)
+        assert task.success.feature in world.garment.features
+        assert (task.scene == "assist") == bool(world.body_points), name
+
+
+def test_a_pose_outside_a_joint_range_is_refused_not_clipped(rig):
+    from robodress.control.task_check import check_task
+
+    task = load_task("sleeve")
+    j = rig.joints[rig.joint_index("r_elbow")]
+    for value in (j.upper + 1e-3, j.lower - 1e-3):
+        poses = {**task.poses, "dress": {**task.poses["dress"], "r_elbow": value}}
+        bad = task.model_copy(update={"poses": poses})
+        with pytest.raises(ConfigError, match=r"poses\.dress\.r_elbow: .* outside the joint's"):
+            check_task(bad, None, rig)
+    edge = {**task.poses, "dress": {**task.poses["dress"], "r_elbow": j.upper}}
+    check_task(task.model_copy(update={"poses": edge}), None, rig)  # the range's ends are in it
+
+
+def test_verbose_counts_before_and_after_the_subcommand():
+    from robodress.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["sim", "sleeve"]).verbose == 0
+    assert parser.parse_args(["-v", "sim", "sleeve"]).verbose == 1
+    assert parser.parse_args(["sim", "sleeve", "-vv"]).verbose == 2
+    assert parser.parse_args(["run", "--hw", "x", "--task", "y", "-v"]).verbose == 1
