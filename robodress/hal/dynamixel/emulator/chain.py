@@ -139,7 +139,7 @@ class ServoChain:
         if not ins.crc_ok:
             self.stats.bad_crc += 1
             return b""
-        listening: dict[int, list[EmulatedServo]] = {}
+        listening: Listening = {}
         for s in self.every_servo:
             if s.baud == baud and s.answers(now):
                 listening.setdefault(s.dxl_id, []).append(s)
