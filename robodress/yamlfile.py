@@ -23,8 +23,14 @@ def _field(path: list[str | int]) -> str:
     return out
 
 
-def _repeated_key(node: yaml.Node, at: list[str | int]) -> tuple[str, int, int] | None:
+def _repeated_key(
+    node: yaml.Node, at: list[str | int], seen_nodes: set[int] | None = None
+) -> tuple[str, int, int] | None:
     """The first key given twice in one mapping under ``node``: (field, first line, line)."""
+    seen_nodes = set() if seen_nodes is None else seen_nodes
+    if id(node) in seen_nodes:  # an alias of a node already checked (or a recursive one)
+        return None
+    seen_nodes.add(id(node))
     if isinstance(node, yaml.MappingNode):
         seen: dict[str, int] = {}
         for key, value in node.value:
@@ -33,14 +39,14 @@ def _repeated_key(node: yaml.Node, at: list[str | int]) -> tuple[str, int, int] 
                 if key.value in seen:
                     return _field([*at, key.value]), seen[key.value], line
                 seen[key.value] = line
-                found = _repeated_key(value, [*at, key.value])
+                found = _repeated_key(value, [*at, key.value], seen_nodes)
             else:
-                found = _repeated_key(value, at)
+                found = _repeated_key(value, at, seen_nodes)
             if found:
                 return found
     elif isinstance(node, yaml.SequenceNode):
         for i, item in enumerate(node.value):
-            found = _repeated_key(item, [*at, i])
+            found = _repeated_key(item, [*at, i], seen_nodes)
             if found:
                 return found
     return None
