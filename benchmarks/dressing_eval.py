@@ -97,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
         "median_upper_arm_ratio": statistics.median(r["upper_arm_ratio"] for r in results),
         "safety_violations": sum(r["safety_violations"] for r in results),
         "max_speed_ratio": max(r["max_speed_ratio"] for r in results),
+        "max_accel_ratio": max(r["max_accel_ratio"] for r in results),
+        "give_ways": sum(r["give_ways"] for r in results),
         "pierced_trials": sum(r["pierced"] for r in results),
         # Robot-robot and robot-body clearance of the commanded poses (< 0: overlap).
         "min_command_clearance_mm": 1e3 * min(r["min_command_clearance_m"] for r in results),
@@ -115,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         f"\n{args.task}: {sum(success)}/{trials} dressed ({summary['success_rate']:.0%}), "
         f"median whole-arm ratio {summary['median_whole_arm_ratio']:.2f}, "
         f"safety violations {summary['safety_violations']}, failures {dict(failures) or 'none'}"
+        f"\nmax commanded acceleration {summary['max_accel_ratio']:.3f} of the limit, "
+        f"{summary['give_ways']} give-ways"
         f"\nmin commanded clearance {summary['min_command_clearance_mm']:.2f} mm "
         f"({summary['command_overlap_trials']} trials overlap more than "
         f"{SHADOW_TOLERANCE * 1e3:g} mm)"

@@ -7,6 +7,12 @@ collision-free IK with the orientation term (the hand's axis along d) inside the
 safety box (speed window), with the pose at the start of the alignment as the
 reference. Done when the parent-joint-to-effector segment crosses the feature's
 polygon and no cloth edge runs through the limb.
+
+Every command is kept brakeable: an IK answer is sent only when the stop ramp from it
+(:func:`robodress.safety.brake_path`) reduces no sphere clearance below contact; else
+the tick brakes instead, along the ramp the last command was certified with. So when
+the crossing test passes, or the IK finds no safe pose, the controller's stop ramp is
+collision-free and alignment never stops dead.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from robodress.cloth import feature_crossed, pierced
 from robodress.hal.base import JointState
 from robodress.ik import IKRequest, IKTerms, NoSafePoseError
 from robodress.perception.estimator import StaleEstimateError
+from robodress.safety import brake_path
 
 
 def limb_capsules(
@@ -29,6 +36,32 @@ def limb_capsules(
     """World capsules (p0, p1, radius) of the bodies that carry the effector's chain."""
     bodies = {ctx.rig.joints[j].body for j in ctx.rig.effector(effector).chain}
     return [(p0, p1, r) for body, p0, p1, r in ctx.kin.capsules_world(q) if body in bodies]
+
+
+def sphere_clearance(ctx: ActionContext, q: np.ndarray) -> float:
+    """Smallest sphere surface distance at ``q`` [m]: rig pairs and the scene's obstacles."""
+    c = ctx.kin.min_sphere_clearance(q)
+    obs = ctx.world.obstacles
+    if len(obs.radii):
+        centers = ctx.kin.sphere_centers(q)
+        r = ctx.rig.spheres.radii
+        gap = np.linalg.norm(centers[:, None] - obs.centers[None], axis=2)
+        c = min(c, float((gap - r[:, None] - obs.radii).min()))
+    return float(c)
+
+
+def brakeable(ctx: ActionContext, q: np.ndarray, q_n: np.ndarray) -> bool:
+    """Whether the stop ramp from ``q`` (reached from ``q_n`` in one tick) stays clear.
+
+    The ramp runs straight on along ``q - q_n`` (the filter brakes the joints together);
+    it may not bring any sphere closer than contact, or than ``q`` itself already is.
+    The limits asked for (not a faster scale still ramping down) give the longest ramp.
+    """
+    path = brake_path(q, (q - q_n) / ctx.dt, ctx.backend.limits, ctx.dt)
+    if not len(path):
+        return True
+    floor = min(sphere_clearance(ctx, q), 0.0)
+    return all(sphere_clearance(ctx, p) >= floor for p in path)
 
 
 class Align(ActionPrimitive):
@@ -121,9 +154,7 @@ class Align(ActionPrimitive):
         self.crossed |= crossed
         info.update(crossed=crossed, pierced=through)
         if crossed and not through:
-            # Stop dead on the last IK answer: braking within the acceleration bound would
-            # carry the command past it, off what the IK certified (measured on sleeve
-            # seed 12: 2.1 mm into the other arm's spheres over the next five ticks).
+            # The controller brakes to rest along the ramp certified with the last answer.
             return StepResult(None, Status.DONE, info=info, stop=True)
         if self.elapsed(state) >= self.timeout:
             failure = "pierced" if through else ("caught" if self.crossed else "miss")
@@ -159,4 +190,9 @@ class Align(ActionPrimitive):
         info.update(
             ik_ms=(time.perf_counter() - t0) * 1e3, reached=result.reached, ik_status=result.status
         )
+        if not brakeable(ctx, result.q, q_n):
+            # Its stop ramp would run into contact: brake on the certified one instead.
+            info["ik_status"] = "unbrakeable"
+            self.stops += 1
+            return StepResult(None, info=info, stop=True)
         return StepResult(result.q, info=info)

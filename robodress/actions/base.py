@@ -33,14 +33,16 @@ class StepResult:
     """One tick of an action.
 
     Attributes:
-        q_target: Joint target for the whole rig [rad], shape (nq,), or None to hold.
+        q_target: Joint target for the whole rig [rad], shape (nq,), or None to hold
+            (brake to rest and stay there).
         status: RUNNING, DONE or FAILED.
         failure: The failure class when FAILED (see :mod:`robodress.control.metrics`).
         reason: Human-readable reason for a failure.
         info: Numbers for the tick log (JSON-serialisable).
-        stop: Bring the commanded velocity to zero now (hold where the last command is),
-            even against the acceleration bound: used when continuing the motion would
-            break a harder rule (a collision the speed window cannot brake for).
+        stop: Brake this tick instead of following a target (one tick of the stop ramp,
+            inside the acceleration limits); the controller brakes on to rest when the
+            action ends. Used when continuing the motion would break a harder rule; the
+            actions keep their commands brakeable, so the ramp stays collision-free.
     """
 
     q_target: np.ndarray | None
@@ -86,7 +88,7 @@ class ActionContext:
 
     def last_command(self) -> np.ndarray:
         """The last safe command (where the next tick's speed window is centred) [rad]."""
-        return self.backend.filter.q_cmd.copy()
+        return self.backend.last_command()
 
 
 class ActionPrimitive(ABC):

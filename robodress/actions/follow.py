@@ -84,9 +84,9 @@ class TrajectoryFollower:
     The samples are certified (on the planned path, straight steps between them checked)
     only while the safety filter passes each one unchanged. When the backend held a
     command (a Dynamixel write blocked by a stale read) or the filter clipped one, the
-    trajectory is no longer where the rig is: the follower stops the command dead and
-    times the rest of the path again from there, rather than letting the filter chase
-    later samples off the path.
+    trajectory is no longer where the rig is: the follower brakes the command to rest
+    (a ramp along its last step) and times the rest of the path again from there,
+    rather than letting the filter chase later samples off the path.
 
     Args:
         trajectory: The timed path; ``q[0]`` is the last command when following starts.
@@ -138,7 +138,10 @@ class TrajectoryFollower:
         return StepResult(target, info=info)
 
     def _retime(self, ctx: ActionContext, last: np.ndarray, sent: int) -> StepResult:
-        """Hold at ``last`` (velocity zero) and time the path's rest from there."""
+        """Brake to rest, then time the path's rest from where the command rests."""
+        if not ctx.backend.at_rest:
+            # The stop ramp runs on along the last step (inside the acceleration limits).
+            return StepResult(None, info={"braking": True}, stop=True)
         traj, w = self.trajectory, self.watched
         # The sample nearest the real command, among those sent: the path goes on after it.
         j = int(np.argmin(np.max(np.abs(traj.q[: sent + 1, w] - last[w]), axis=1)))

@@ -1,14 +1,22 @@
 """The controller: runs an action queue at the rig's control rate over any backend.
 
-Each tick: read the state, step the current action, pass its target (or the
-last command, to hold) through the backend's safety filter, log the tick, wait
+Each tick: read the state, step the current action, pass its target (or, to hold,
+one tick of a stop ramp) through the backend's safety filter, log the tick, wait
 for the next tick. Overruns (a tick longer than the control period in real-time
-mode) are logged; repeated overruns slow the task down, then stop it safely.
+mode) are logged; repeated overruns slow the task down (the speed scale ramps to
+half), then stop it safely.
+
+Every stop is a ramp inside the acceleration limits: an action that ends, a failure,
+the operator's stop and the end at ``max_seconds`` brake the command to rest (the
+actions keep their commands brakeable: alignment checks each answer's stop ramp),
+logged tick by tick with ``stop`` naming why, before the backend's safe stop. Only a
+hardware fault (the servos' own stop) or a diverged simulation skips the ramp.
 
 A joint whose measured position trails its last command by more than the stall bound
 is blocked (the arm pushes against the other arm, the body or a taut garment): the run
-stops with the failure ``blocked`` and the rig is told to hold where it *is*, so no
-servo goes on pushing. Without that stop a position servo presses at full torque while
+stops with the failure ``blocked`` and the command ramps back onto where the rig *is*
+(braking ahead, :meth:`~robodress.hal.base.Backend.hold_at`), so no servo goes on
+pushing. Without that stop a position servo presses at full torque while
 the command runs ahead, and when the obstacle gives way it snaps back faster than its
 speed limit (measured in the twin: two hands pressed together at 62 N, the elbow 1.1 rad
 behind its command, then 13 % over its speed limit once free).
@@ -25,7 +33,8 @@ import numpy as np
 
 from robodress.actions.base import ActionContext, ActionPrimitive, Status
 from robodress.control.ticklog import TickLog
-from robodress.errors import RobodressError
+from robodress.errors import HardwareError, RobodressError, SafetyError, SimulationError
+from robodress.hal.base import Backend, CommandReport
 from robodress.safety import lagging_joints
 
 log = logging.getLogger(__name__)
@@ -66,6 +75,9 @@ TickHook = Callable[[int, dict], None]
 #: whole sleeve runs), a blocked one by more than 1 rad.
 STALL_LAG = 0.4
 
+#: Longest stop ramp [s]: a ramp that has not come to rest by then ends in the safe stop.
+MAX_RAMP_SECONDS = 10.0
+
 
 class Controller:
     """Runs actions one after another, one step per control tick.
@@ -102,9 +114,14 @@ class Controller:
         """Run ``actions`` in order; stop at the first failure (and end in a safe stop)."""
         backend = self.ctx.backend
         result = RunResult(completed=False)
+        if not self.ticklog.has_limits:
+            full = backend.full_limits
+            self.ticklog.set_limits(full.v_max, full.a_max, backend.control_dt,
+                                    self.ctx.rig.joint_names)
         wall0 = time.perf_counter()
         t0 = backend.read_state().stamp
         tick = 0
+        action: ActionPrimitive | None = None
         consecutive_overruns = 0
         slowed = False
         try:
@@ -122,24 +139,13 @@ class Controller:
                     self._check_stall(state.q, outcome)
                     step = action.step(self.ctx, state)
                     step_ms = (time.perf_counter() - tick_start) * 1e3
-                    if step.stop:
-                        backend.filter.hold()
-                    target = step.q_target if step.q_target is not None else self.ctx.last_command()
-                    report = backend.send_positions(target)
+                    if step.stop or step.q_target is None:
+                        report = backend.hold()  # one tick of the stop ramp
+                    else:
+                        report = backend.send_positions(step.q_target)
                     result.clips += int(report.clipped.any())
-                    record = {
-                        "tick": tick,
-                        "t": state.stamp,
-                        "action": action.label,
-                        "kind": action.kind,
-                        "q": state.q,
-                        "qd": state.qd,
-                        "q_cmd": report.q_commanded,
-                        "clipped": np.flatnonzero(report.clipped).tolist(),
-                        "held": report.held,
-                        "step_ms": step_ms,
-                        "info": step.info,
-                    }
+                    record = self._record(tick, state, action, report, step_ms)
+                    record["info"] = step.info
                     backend.wait_for_tick()
                     tick_ms = (time.perf_counter() - tick_start) * 1e3
                     record["tick_ms"] = tick_ms
@@ -152,8 +158,9 @@ class Controller:
                         consecutive_overruns += 1
                         log.warning("tick %d overran: %.1f ms", tick, tick_ms)
                         if consecutive_overruns == self.max_overruns and not slowed:
-                            # Late ticks mean late corrections: halve every joint's speed.
-                            backend.filter.limits = backend.filter.limits.scaled(0.5)
+                            # Late ticks mean late corrections: halve every joint's speed
+                            # (the filter ramps the new scale in).
+                            backend.set_speed_scale(0.5 * backend.speed_scale)
                             slowed = True
                             log.warning("%d overruns in a row: speeds halved", self.max_overruns)
                         if consecutive_overruns >= 2 * self.max_overruns:
@@ -172,14 +179,22 @@ class Controller:
                         outcome.status = "stopped"
                         result.reason = f"reached max_seconds={max_seconds:g}"
                         result.completed = True
+                        tick = self._ramp(tick, action, "max_seconds", backend.hold)
                         return self._finish(result, tick, t0, wall0)
+                # The next action starts from rest (its plans are timed from rest).
+                tick = self._ramp(tick, action, "action done", backend.hold)
                 outcome.t_end = backend.read_state().stamp
             result.completed = True
         except _Stop as stop:
             result.failure, result.reason = stop.failure, stop.reason
             log.warning("run stopped: %s (%s)", stop.failure, stop.reason)
-            if stop.hold_measured is not None:
-                backend.filter.reset(stop.hold_measured)  # stop pushing: hold where it is
+            if stop.hold_measured is None:
+                tick = self._stop_ramp(tick, action, stop.failure, backend.hold)
+            else:  # stop pushing: the command goes back onto where the rig is
+                q_hold = stop.hold_measured.copy()
+                tick = self._stop_ramp(
+                    tick, action, stop.failure, lambda: backend.hold_at(q_hold), q_hold
+                )
             backend.safe_stop()
         except RobodressError as exc:
             result.failure, result.reason = _failure_class(exc), str(exc)
@@ -189,8 +204,89 @@ class Controller:
                 result.outcomes[-1].reason = str(exc)
             log.warning("run stopped by %s: %s", type(exc).__name__, exc)
             log.debug("where it was raised", exc_info=True)
+            if isinstance(exc, HardwareError):
+                self.ticklog.mark_fault()  # the servos' own stop: not a commanded ramp
+            if not isinstance(exc, (HardwareError, SimulationError)):
+                tick = self._stop_ramp(tick, action, result.failure, backend.hold)
             backend.safe_stop()
         return self._finish(result, tick, t0, wall0)
+
+    def _record(
+        self, tick: int, state, action: ActionPrimitive, report: CommandReport, step_ms: float
+    ) -> dict:
+        backend = self.ctx.backend
+        return {
+            "tick": tick,
+            "t": state.stamp,
+            "action": action.label,
+            "kind": action.kind,
+            "q": state.q,
+            "qd": state.qd,
+            "q_cmd": report.q_commanded,
+            "scale": backend.speed_scale_now,
+            "clipped": np.flatnonzero(report.clipped).tolist(),
+            "held": report.held,
+            "give_ways": backend.give_ways,
+            "step_ms": step_ms,
+        }
+
+    def _ramp(
+        self,
+        tick: int,
+        action: ActionPrimitive,
+        why: str,
+        send: Callable[[], CommandReport],
+        goal: np.ndarray | None = None,
+    ) -> int:
+        """Send ``send()`` every tick until the command rests (on ``goal`` if given).
+
+        Returns the next tick number. The ticks are logged like the action's (``stop``
+        says why). A stop asked for again while the ramp runs (the operator's key still
+        pressed) changes nothing.
+        """
+        backend: Backend = self.ctx.backend
+
+        def resting() -> bool:
+            if not backend.at_rest:
+                return False
+            return goal is None or float(np.max(np.abs(backend.last_command() - goal))) < 1e-9
+
+        for _ in range(int(MAX_RAMP_SECONDS / backend.control_dt)):
+            if resting():
+                return tick
+            tick_start = time.perf_counter()
+            state = backend.read_state()
+            report = send()
+            record = self._record(tick, state, action, report, 0.0)
+            record["stop"] = why
+            backend.wait_for_tick()
+            record["tick_ms"] = (time.perf_counter() - tick_start) * 1e3
+            if self.on_tick is not None:
+                try:
+                    self.on_tick(tick, record)
+                except SafetyError as exc:  # a stop asked for again: already stopping
+                    log.debug("during the stop ramp: %s", exc)
+            self.ticklog.write(record)
+            tick += 1
+        log.warning("the stop ramp (%s) did not come to rest in %g s", why, MAX_RAMP_SECONDS)
+        return tick
+
+    def _stop_ramp(
+        self,
+        tick: int,
+        action: ActionPrimitive | None,
+        why: str | None,
+        send: Callable[[], CommandReport],
+        goal: np.ndarray | None = None,
+    ) -> int:
+        """:meth:`_ramp` on the way to the safe stop: a fault during it ends the ramp."""
+        if action is None:
+            return tick
+        try:
+            return self._ramp(tick, action, why or "stop", send, goal)
+        except RobodressError as exc:
+            log.warning("stop ramp ended by %s: %s", type(exc).__name__, exc)
+            return tick
 
     def _check_stall(self, q: np.ndarray, outcome: ActionOutcome) -> None:
         """Stop the run when an arm joint trails its last command by more than the bound.
@@ -199,7 +295,7 @@ class Controller:
         """
         if self.stall_lag is None:
             return
-        q_cmd = self.ctx.backend.filter.q_cmd
+        q_cmd = self.ctx.backend.last_command()
         arm = self.ctx.rig.arm_joint_indices
         blocked = arm[lagging_joints(q[arm], q_cmd[arm], self.stall_lag)]
         if not blocked.size:

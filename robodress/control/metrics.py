@@ -91,7 +91,10 @@ class SpeedReport:
 
 
 def speed_report(q_measured: np.ndarray, v_max: np.ndarray, dt: float) -> SpeedReport:
-    """Speeds |q[k] - q[k-1]| / dt of a measured trajectory (shape (T, nq)) against ``v_max``."""
+    """Speeds |q[k] - q[k-1]| / dt of a measured trajectory (shape (T, nq)) against ``v_max``.
+
+    ``v_max`` is one limit per joint (nq,) or one per step (T - 1, nq) (a changing scale).
+    """
     if len(q_measured) < 2:
         return SpeedReport(0, 0.0, 0)
     ratio = np.abs(np.diff(q_measured, axis=0)) / dt / v_max

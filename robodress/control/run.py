@@ -27,6 +27,8 @@ VERDICT_KEYS = (
     "failure",
     "sim_seconds",
     "wall_seconds",
+    "max_accel_ratio",
+    "give_ways",
 )
 
 
@@ -159,6 +161,8 @@ def _print_verdict(task: tasks.Task, m: dict[str, Any], run_dir: Path, video: Pa
         f"  crossed the {task.success.feature}: {m['crossed']}   pierced: {m['pierced']}",
         f"  safety: {m['safety_violations']} speed violations "
         f"(max {m['max_speed_ratio']:.2f} of the limit), {m['safety_clips']} clipped ticks, "
+        f"acceleration max {m['max_accel_ratio']:.2f} of the limit "
+        f"({m['give_ways']} give-ways), "
         f"min clearance {m['min_clearance_m'] * 1e3:.1f} mm "
         f"(commanded {m['min_command_clearance_m'] * 1e3:.1f} mm)",
         f"  cloth: peak contact force {m['peak_contact_force_n']:.2f} N "

@@ -144,6 +144,10 @@ class TrialMetrics:
     safety_violations: int
     max_speed_ratio: float
     safety_clips: int
+    #: Largest commanded acceleration over its (scaled) limit, any joint, any tick.
+    max_accel_ratio: float
+    #: Joint-ticks where the safety filter's acceleration window gave way (0 expected).
+    give_ways: int
     min_clearance_m: float
     min_command_clearance_m: float
     peak_contact_force_n: float
@@ -263,7 +267,10 @@ def final_metrics(
     was_pierced = observer.ever_pierced or pierced_now
     ticks = [r for r in ticklog.records if "q" in r]
     q_meas = np.array([r["q"] for r in ticks]) if ticks else np.zeros((0, ctx.rig.nq))
-    speeds = metrics.speed_report(q_meas, backend.limits.v_max, backend.control_dt)
+    # Against the speed scale in force at each tick (one scale for filter and metrics).
+    scales = np.array([r.get("scale", 1.0) for r in ticks])
+    v_max = backend.full_limits.v_max * scales[1:, None] if len(ticks) > 1 else backend.limits.v_max
+    speeds = metrics.speed_report(q_meas, v_max, backend.control_dt)
     failure, reason = run.failure, run.reason
     aligned = observer.crossed or not any(a.type == "align" for a in task.actions)
     if failure is None:
@@ -288,6 +295,8 @@ def final_metrics(
         safety_violations=speeds.violations,
         max_speed_ratio=speeds.max_ratio,
         safety_clips=run.clips,
+        max_accel_ratio=ticklog.check.max_accel_ratio,
+        give_ways=backend.give_ways,
         min_clearance_m=float(observer.min_clearance),
         min_command_clearance_m=float(observer.min_command_clearance),
         peak_contact_force_n=observer.peak_force,
@@ -428,6 +437,8 @@ def run_trial(
                 "rig": str(rig.path),
                 "joints": rig.joint_names,
                 "dt": rig.control_dt,
+                "v_max": rig.v_max,
+                "a_max": rig.a_max,
                 "seed": seed,
                 "variation": asdict(variation),
             }

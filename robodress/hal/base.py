@@ -13,13 +13,19 @@ A backend is used as a context manager::
 
 ``send_positions`` always passes the target through the one safety filter
 (:class:`robodress.safety.CommandFilter`) before the backend writes it, so no
-backend can command a joint outside its limits or faster than its speed limit.
+backend can command a joint outside its limits or faster than its speed or
+acceleration limit. The filter lives behind the backend: callers ask for
+:meth:`Backend.last_command`, :meth:`Backend.hold` (one tick of a stop ramp),
+:meth:`Backend.hold_at` (brake onto a pose and rest there) and
+:meth:`Backend.set_speed_scale` (one speed scale for the filter, the trajectories
+timed with :attr:`Backend.limits` and the metrics).
 """
 
 from __future__ import annotations
 
 import logging
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -27,7 +33,7 @@ import numpy as np
 
 from robodress.errors import HardwareError, SafetyError
 from robodress.model.rig import RigModel
-from robodress.safety import ClampResult, CommandFilter, JointLimits
+from robodress.safety import ClampResult, CommandBox, CommandFilter, JointLimits, brake_path
 
 log = logging.getLogger(__name__)
 
@@ -104,9 +110,8 @@ class Backend(ABC):
         self, rig: RigModel, speed_scale: float = 1.0, lag_bound: float | None = None
     ) -> None:
         self.rig = rig
-        self.limits = JointLimits.from_rig(rig).scaled(speed_scale)
         lag = None if lag_bound is None else np.full(rig.nq, float(lag_bound))
-        self.filter = CommandFilter(self.limits, rig.control_dt, lag)
+        self._filter = CommandFilter(JointLimits.from_rig(rig), rig.control_dt, lag, speed_scale)
         self._connected = False
         #: effector -> garment feature it holds (kept by :meth:`grip` and :meth:`release`;
         #: a session seeds it with the grips a task starts with).
@@ -122,13 +127,38 @@ class Backend(ABC):
         """Control period [s]."""
         return self.rig.control_dt
 
+    @property
+    def full_limits(self) -> JointLimits:
+        """The joint limits at full speed (speed scale 1)."""
+        return self._filter.full_limits
+
+    @property
+    def speed_scale(self) -> float:
+        """The speed scale asked for (the filter ramps toward it), in (0, 1]."""
+        return self._filter.target_scale
+
+    @property
+    def speed_scale_now(self) -> float:
+        """The speed scale in force for the next command (during a ramp, between two)."""
+        return self._filter.speed_scale
+
+    @property
+    def limits(self) -> JointLimits:
+        """The limits at :attr:`speed_scale`: time trajectories and count metrics with these."""
+        return self._filter.full_limits.scaled(self._filter.target_scale)
+
+    @property
+    def give_ways(self) -> int:
+        """Joint-ticks where the filter's acceleration window gave way to a harder rule."""
+        return self._filter.give_ways
+
     def connect(self) -> None:
         """Open the backend; the safety filter starts from the measured pose."""
         if self._connected:
             return
         self._connect()
         self._connected = True
-        self.filter.reset(self._read_state().q)
+        self._filter.reset(self._read_state().q)
         log.info("%s connected", self.name)
 
     def close(self) -> None:
@@ -160,8 +190,13 @@ class Backend(ABC):
         self._require_connected()
         return self._read_state()
 
-    def send_positions(self, q_target: np.ndarray) -> CommandReport:
+    def send_positions(self, q_target: np.ndarray, seek: bool = False) -> CommandReport:
         """Command joint positions (shape (nq,)) [rad] through the safety filter.
+
+        Args:
+            q_target: The target [rad].
+            seek: Treat the target as a goal to rest on, however far: the command brakes
+                ahead of it and stops on it (see :meth:`CommandFilter.apply`).
 
         Returns:
             What was really commanded.
@@ -171,16 +206,57 @@ class Backend(ABC):
         """
         self._require_connected()
         q_target = np.asarray(q_target, dtype=float)
-        q_meas = self._read_state().q if self.filter.lag_bound is not None else None
-        result: ClampResult = self.filter.apply(q_target, q_meas)
+
+        def run() -> ClampResult:
+            q_meas = self._read_state().q if self._filter.lag_bound is not None else None
+            return self._filter.apply(q_target, q_meas, seek=seek)
+
+        return self._command(q_target, run)
+
+    def hold(self) -> CommandReport:
+        """One tick of a stop ramp: every joint slows within its acceleration limit.
+
+        Call it every tick until :attr:`at_rest`; at rest it holds the last command.
+        """
+        self._require_connected()
+        return self._command(self._filter.q_cmd, lambda: ClampResult(
+            self._filter.hold(), np.zeros(self.rig.nq, bool), False))
+
+    def hold_at(self, q: np.ndarray) -> CommandReport:
+        """One tick toward ``q``, braking ahead so the command rests on it (then holds it)."""
+        return self.send_positions(q, seek=True)
+
+    def set_speed_scale(self, speed_scale: float) -> None:
+        """Change the speed scale (in (0, 1]); the filter ramps it in over the next ticks."""
+        self._filter.set_speed_scale(speed_scale)
+
+    def last_command(self) -> np.ndarray:
+        """The last safe command [rad], shape (nq,) (where the next speed window is centred)."""
+        if self._filter.q_cmd is None:
+            raise SafetyError(f"{self.name} has no command yet: connect it first")
+        return self._filter.q_cmd.copy()
+
+    @property
+    def at_rest(self) -> bool:
+        """The last command's velocity is zero."""
+        return self._filter.at_rest
+
+    def command_box(self) -> CommandBox:
+        """The per-tick box of safe commands (the IK's bounds for the next tick)."""
+        return self._filter.box()
+
+    def brake_path(self) -> np.ndarray:
+        """The commands a stop ramp from the last command would send, shape (m, nq)."""
+        f = self._filter
+        return brake_path(f.q_cmd, f.v_cmd, f.limits, f.dt)
+
+    def _command(self, q_target: np.ndarray, run: Callable[[], ClampResult]) -> CommandReport:
+        """Run the filter (``run``), write its command and report it."""
+        result = run()
         if result.reasons:
             log.debug("%s: %s", self.name, "; ".join(result.reasons))
         self._write_positions(result.q)
         return CommandReport(result.q, q_target, result.clipped, result.held, result.reasons)
-
-    def command_box(self):  # noqa: ANN201 - CommandBox; see robodress.safety
-        """The per-tick box of safe commands (the IK's bounds for the next tick)."""
-        return self.filter.box()
 
     def cloth_observation(self) -> ClothObservation | None:
         """The garment's current mesh, or None when this backend has no cloth source."""
@@ -210,7 +286,7 @@ class Backend(ABC):
         """Bring the rig to rest safely: hold the last command (the hardware may torque off)."""
         if not self._connected:
             return
-        self._safe_stop(self.filter.hold())
+        self._safe_stop(self._filter.stop())
         log.info("%s: safe stop", self.name)
 
     # --- hooks -----------------------------------------------------------------------------

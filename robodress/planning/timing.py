@@ -187,8 +187,8 @@ def time_parameterize(
 
     Args:
         path: A :class:`~robodress.planning.planner.JointPath` or waypoints, shape (n, nq).
-        limits: Joint limits of all nq joints (e.g. ``JointLimits.from_rig(rig)``, or a
-            backend's scaled limits).
+        limits: Joint limits of all nq joints: a backend's ``limits`` (at its one speed
+            scale, which its filter and the metrics use too), or ``JointLimits.from_rig(rig)``.
         dt: Control period [s] (``rig.control_dt``).
         chord_check: Optional batched edge check over full joint vectors. Samples lie on
             the path, but the straight step between two samples cuts the corner of a

@@ -188,7 +188,7 @@ def move_to(
     """
     from robodress.planning.planner import plan_trajectory
 
-    q_start = backend.filter.q_cmd.copy()
+    q_start = backend.last_command()
     joints = np.asarray(joints, dtype=int)
     goal = q_start.copy()  # the other joints hold their last command
     goal[joints] = np.asarray(q_goal, float)[joints]
@@ -205,11 +205,12 @@ def move_to(
         backend.wait_for_tick()
     for _ in range(int(np.ceil(timeout_s / backend.control_dt))):
         q = backend.read_state().q
-        # Reached, and the command has caught up with the goal too (a lag hold or the
-        # acceleration window can leave it short while the arm passes the goal).
-        if np.max(np.abs(q - goal)) < tol and np.array_equal(backend.filter.q_cmd, goal):
+        # Reached, and the command rests on the goal too (a lag hold or a braking write
+        # can leave it short while the arm passes the goal).
+        at_goal = np.max(np.abs(backend.last_command() - goal)) < 1e-9 and backend.at_rest
+        if np.max(np.abs(q - goal)) < tol and at_goal:
             return q
-        backend.send_positions(goal)
+        backend.hold_at(goal)  # brakes ahead of the goal: no overshoot
         backend.wait_for_tick()
     off = np.abs(backend.read_state().q - goal)
     worst = [backend.rig.joint_names[i] for i in np.flatnonzero(off >= tol)]
@@ -230,11 +231,11 @@ def settle(
     Raises:
         HardwareError: The arm does not come to rest within ``timeout_s`` [s].
     """
-    goal = backend.filter.q_cmd.copy()
+    goal = backend.last_command()
     need = max(1, int(round(hold_s / backend.control_dt)))
     calm = 0
     for _ in range(need + int(np.ceil(timeout_s / backend.control_dt))):
-        backend.send_positions(goal)
+        backend.hold_at(goal)
         backend.wait_for_tick()
         state = backend.read_state()
         ok = np.max(np.abs(state.q - goal)) < tol and np.max(np.abs(state.qd)) < still

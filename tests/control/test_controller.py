@@ -107,14 +107,23 @@ def test_a_blocked_joint_stops_the_run_and_the_rig_holds_where_it_is(rig):
     ctx = ActionContext(backend, rig, MujocoKinematics(rig), World(), np.random.default_rng(0))
     goal = rig.home.copy()
     goal[elbow] += 1.0
-    result = Controller(ctx, TickLog(None)).run([Track("track", [goal], np.array([elbow]))])
+    log = TickLog(None)
+    result = Controller(ctx, log).run([Track("track", [goal], np.array([elbow]))])
     assert result.failure == "blocked"
     assert "r_elbow trails its command by 0.4" in result.reason
     assert result.outcomes[-1].failure == "blocked"
-    # The last command is the measured pose: the servo no longer pushes into the wall.
+    # The command ramps back onto the measured pose: the servo no longer pushes into the wall.
     assert backend.commands[-1][elbow] == pytest.approx(rig.home[elbow] + 0.1)
+    moving = [r for r in log.records if "stop" not in r]
+    ramp = [r for r in log.records if r.get("stop") == "blocked"]
+    assert ramp and len(moving) + len(ramp) == len(log.records) == result.ticks
     # Stopped as soon as the lag passed the bound (0.4 rad), not at the end of the move.
-    assert result.ticks < 0.9 / (rig.v_max[elbow] * rig.control_dt)
+    assert len(moving) < 0.9 / (rig.v_max[elbow] * rig.control_dt)
+    # The way back is a ramp: inside the speed and acceleration limits.
+    q = np.array([r["q_cmd"] for r in log.records])[:, elbow]
+    v = np.diff(q) / rig.control_dt
+    assert np.abs(v).max() <= rig.v_max[elbow] + 1e-6
+    assert np.abs(np.diff(v)).max() <= rig.a_max[elbow] * rig.control_dt + 1e-4
 
 
 class WriteBlocked(KinematicBackend):
@@ -124,13 +133,12 @@ class WriteBlocked(KinematicBackend):
         super().__init__(rig)
         self.blocked, self.n = blocked, 0
 
-    def send_positions(self, q_target):
+    def send_positions(self, q_target, seek=False):
         self.n += 1
-        if self.n in self.blocked:  # what DynamixelBackend does when a write is blocked
-            q = self.filter.hold()
-            self._write_positions(q)
+        if self.n in self.blocked:  # what DynamixelBackend does when a write is blocked: brake
+            q = self.hold().q_commanded
             return CommandReport(q, q_target, np.abs(q - q_target) > 1e-12, True, ("blocked",))
-        return super().send_positions(q_target)
+        return super().send_positions(q_target, seek)
 
 
 def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -208,11 +216,12 @@ class Slow(ActionPrimitive):
 
 def test_repeated_overruns_halve_the_speeds_then_stop_safely(rig):
     backend, ctx, log = make(rig)
-    v0 = backend.filter.limits.v_max.copy()
+    v0 = backend.limits.v_max.copy()
     result = Controller(ctx, log, realtime=True, max_overruns=3).run([Slow(ticks=50)])
     assert not result.completed and result.failure == "overrun"
     assert result.overruns == 6
-    np.testing.assert_allclose(backend.filter.limits.v_max, 0.5 * v0)
+    np.testing.assert_allclose(backend.limits.v_max, 0.5 * v0)
+    assert backend.speed_scale == 0.5
 
 
 def test_traversal_keyframes_skip_targets_out_of_reach(rig):

@@ -206,7 +206,7 @@ def test_the_shadow_refuses_a_colliding_pose_and_holds_the_last_one(rig, ref_con
             for _ in range(400):
                 be.send_positions(bad)
                 be.wait_for_tick()
-        sent = be.filter.q_cmd
+        sent = be.last_command()
         assert kin.min_sphere_clearance(sent) >= -hil.SHADOW_TOLERANCE
         ticks = config.tick_map().to_ticks(sent)
         assert [emu.get(i, "Goal Position") for i in config.ids] == ticks.tolist()

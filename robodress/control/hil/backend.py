@@ -16,6 +16,7 @@ from robodress.hal.base import Backend, ClothObservation, CommandReport, JointSt
 from robodress.hal.dynamixel.backend import DynamixelBackend
 from robodress.hal.dynamixel.config import HardwareConfig
 from robodress.model import RigModel
+from robodress.safety import ClampResult
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +47,6 @@ class HilBackend(DynamixelBackend):
         self.keepalive_error: RobodressError | None = None
         self._lock = threading.RLock()
         self._last_bus = 0.0
-        self._sent: np.ndarray | None = None
         self._quit = threading.Event()
         self._thread: threading.Thread | None = None
         self.twin: Backend | None = None
@@ -77,11 +77,9 @@ class HilBackend(DynamixelBackend):
         try:
             self.shadow.check(q)
         except SafetyError:
-            if self._sent is not None:
-                self.filter.reset(self._sent)  # the safe stop holds the last pose written
+            self._filter.undo()  # the last command stays the last pose written
             raise
         super()._write_positions(q)
-        self._sent = q.copy()
         if self.twin is not None:
             self.twin.send_positions(q)
 
@@ -95,7 +93,6 @@ class HilBackend(DynamixelBackend):
 
     def connect(self) -> None:
         self._locked(super().connect)
-        self._sent = self.filter.q_cmd.copy()
         if self.keepalive and self._thread is None:
             self._quit.clear()
             self._thread = threading.Thread(
@@ -114,8 +111,8 @@ class HilBackend(DynamixelBackend):
         s = self._locked(super().read_state)
         return s if self.twin is None else JointState(s.q, s.qd, self._stamp(s.stamp))
 
-    def send_positions(self, q_target: np.ndarray) -> CommandReport:
-        return self._locked(super().send_positions, q_target)
+    def _command(self, q_target: np.ndarray, run: Callable[[], ClampResult]) -> CommandReport:
+        return self._locked(super()._command, q_target, run)
 
     def wait_for_tick(self) -> float:
         t = self._locked(super().wait_for_tick)

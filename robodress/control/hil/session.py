@@ -215,6 +215,8 @@ def run_session(
                 "rig": str(rig.path),
                 "joints": rig.joint_names,
                 "dt": backend.control_dt,
+                "v_max": backend.full_limits.v_max,
+                "a_max": backend.full_limits.a_max,
                 "seed": seed,
                 "hw_config": str(hw_config),
                 "port": port,

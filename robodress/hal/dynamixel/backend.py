@@ -56,7 +56,7 @@ from robodress.hal.dynamixel.safety_layer import (
 from robodress.hal.dynamixel.state_block import StateLayout, plan_state_layout
 from robodress.hal.dynamixel.state_reader import StateReader
 from robodress.model.rig import RigModel
-from robodress.safety import CommandFilter, JointLimits, braking_speed
+from robodress.safety import ClampResult, CommandFilter, JointLimits, seek_velocity
 
 log = logging.getLogger(__name__)
 
@@ -127,10 +127,11 @@ class DynamixelBackend(Backend):
         self.config = config
         self._dt = 1.0 / (config.file.control_rate_hz or rig.control_rate_hz)
         q_min, q_max = config.limits()
-        self.limits = JointLimits(np.maximum(self.limits.q_min, q_min),
-                                  np.minimum(self.limits.q_max, q_max),
-                                  self.limits.v_max, self.limits.a_max)
-        self.filter = CommandFilter(self.limits, self._dt, self.filter.lag_bound)
+        full = self.full_limits
+        self._filter = CommandFilter(
+            JointLimits(np.maximum(full.q_min, q_min), np.minimum(full.q_max, q_max),
+                        full.v_max, full.a_max),
+            self._dt, self._filter.lag_bound, speed_scale)
         s = config.safety
         self.bus = bus or DynamixelBus(config.file.port, config.file.baud, config.file.latency_ms)
         self.ids = config.ids
@@ -227,7 +228,7 @@ class DynamixelBackend(Backend):
 
         While the reply is on the wire, the command filter works out the next goal's box.
         """
-        r = self._reader.read(deadline, probe, self.filter.prepare)
+        r = self._reader.read(deadline, probe, self._filter.prepare)
         for i in r.newly_silent:
             info = self._info[self.ids.index(i)]
             self._event("unresponsive", (i,), f"servo {i} ({info.joint}, {info.model}) "
@@ -331,10 +332,38 @@ class DynamixelBackend(Backend):
         self._cycle(tick + 0.9 * self._dt)
         return tick
 
-    def send_positions(self, q_target: np.ndarray) -> CommandReport:
+    def _command(self, q_target: np.ndarray, run: Callable[[], ClampResult]) -> CommandReport:
+        """Run the filter and write its command; refused when stopped.
+
+        A failed or stale state read brakes the command instead (``held`` in the report):
+        a moving goal ramps to rest inside the acceleration limits rather than stopping
+        dead on the last goal; a goal at rest is not written again.
+
+        Raises:
+            ServoFaultError: The rig is stopped; recover with :meth:`reboot` or a reconnect.
+        """
+        if self.safety.stopped is not None:
+            raise ServoFaultError(self.safety.stopped)
+        if not self.safety.may_write(self._clock()):
+            reason = self.safety.blocked_reason(self._clock())
+            q_hold = self._filter.hold()
+            if self._last_written is None or not np.array_equal(q_hold, self._last_written):
+                try:  # a moving goal brakes; a goal at rest is simply not written again
+                    self._write_positions(q_hold)
+                except HardwareError as exc:  # the bus fails: the servos keep the last goal
+                    log.error("dynamixel: a braking goal could not be sent: %s", exc)
+            return CommandReport(q_hold, q_target, np.abs(q_hold - q_target) > 1e-12, True,
+                                 (f"write blocked: {reason}; braking",))
+        result = run()
+        if result.reasons and log.isEnabledFor(logging.DEBUG):
+            log.debug("%s: %s", self.name, "; ".join(result.reasons))
+        self._write_positions(result.q)
+        return CommandReport(result.q, q_target, result.clipped, result.held, result.reasons)
+
+    def send_positions(self, q_target: np.ndarray, seek: bool = False) -> CommandReport:
         """Command joint positions through the safety filter; refused when stopped.
 
-        A failed or stale state read holds the last goal instead (``held`` in the report).
+        A failed or stale state read brakes instead (``held`` in the report).
 
         Raises:
             SafetyError: Malformed target (nothing is sent).
@@ -346,31 +375,22 @@ class DynamixelBackend(Backend):
             raise SafetyError(f"target must have shape ({self.rig.nq},), got {q_target.shape}")
         if not np.isfinite(q_target).all():
             raise SafetyError(f"target is not finite: {q_target.tolist()}")
-        if self.safety.stopped is not None:
-            raise ServoFaultError(self.safety.stopped)
         if self._gripper_target is not None and self.config.file.gripper is not None:
             k = self.rig.joint_index(self.config.file.gripper.joint)
             q_target[k] = self._gripper_step(k)
-        if not self.safety.may_write(self._clock()):
-            reason = self.safety.blocked_reason(self._clock())
-            q_hold = self.filter.hold()
-            return CommandReport(q_hold, q_target, np.abs(q_hold - q_target) > 1e-12, True,
-                                 (f"write blocked: {reason}",))
-        # What Backend.send_positions does, without its second pass over the target.
-        q_meas = self._read_state().q if self.filter.lag_bound is not None else None
-        result = self.filter.apply(q_target, q_meas)
-        if result.reasons and log.isEnabledFor(logging.DEBUG):
-            log.debug("%s: %s", self.name, "; ".join(result.reasons))
-        self._write_positions(result.q)
-        return CommandReport(result.q, q_target, result.clipped, result.held, result.reasons)
+
+        def run() -> ClampResult:
+            q_meas = self._read_state().q if self._filter.lag_bound is not None else None
+            return self._filter.apply(q_target, q_meas, seek=seek)
+
+        return self._command(q_target, run)
 
     def _gripper_step(self, k: int) -> float:
-        """Next gripper target [rad]: toward open/closed, slowing so it stops on it."""
-        last = float(self.filter.q_cmd[k])
-        err = self._gripper_target - last
-        v = min(self.limits.v_max[k], float(braking_speed(
-            np.array([abs(err)]), self.limits.a_max[k:k + 1], self._dt)[0]))
-        return last + float(np.clip(err, -v * self._dt, v * self._dt))
+        """Next gripper target [rad]: toward open/closed, braking ahead so it stops on it."""
+        f = self._filter
+        goal = f.q_cmd.copy()
+        goal[k] = self._gripper_target
+        return float(f.q_cmd[k] + seek_velocity(f.q_cmd, goal, f.limits, self._dt)[k] * self._dt)
 
     def _write_goal(self, q: np.ndarray) -> None:
         """One Sync Write of Goal Position for joint angles ``q`` [rad] (``TickMap.to_ticks``)."""
@@ -435,7 +455,7 @@ class DynamixelBackend(Backend):
         faults = self.safety.stopped.faults if self.safety.stopped else ()
         tripped = tuple(f.servo.dxl_id for f in faults if f.kind == "watchdog")
         self._setup()
-        self.filter.reset(self._state.q)
+        self._filter.reset(self._state.q)
         self._event("rearm", tripped, f"Bus Watchdog cleared and re-armed on {list(self.ids)}")
         log.info("dynamixel: re-armed after a Bus Watchdog trip on %s", list(tripped))
 
@@ -464,7 +484,7 @@ class DynamixelBackend(Backend):
             self._event("reboot", tuple(ids), f"rebooted {ids}")
             if self.connected:
                 self._setup()
-                self.filter.reset(self._state.q)
+                self._filter.reset(self._state.q)
         finally:
             if not self.connected and not was_open:
                 self.bus.close()
