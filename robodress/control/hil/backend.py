@@ -51,6 +51,18 @@ class HilBackend(DynamixelBackend):
         self._thread: threading.Thread | None = None
         self.twin: Backend | None = None
         self._t_attach = self._twin0 = 0.0
+        self._contact_floor: float | None = None
+
+    # --- leaving a rest pose in contact ----------------------------------------------------
+    def leave_contact(self, q_rest: np.ndarray) -> None:
+        """Accept writes in contact while they never lower the clearance below ``q_rest``'s.
+
+        For a session that starts where the arms rest touching the torso: each write may
+        overlap beyond the shadow's tolerance only if its clearance is no lower than every
+        earlier one's (the rig moves out of contact, never deeper); the first write
+        within the tolerance ends this mode and the shadow's rule applies again.
+        """
+        self._contact_floor = self.shadow.clearance(q_rest)[0]
 
     # --- the twin in lockstep --------------------------------------------------------------
     def attach_twin(self, twin: Backend) -> None:
@@ -75,13 +87,32 @@ class HilBackend(DynamixelBackend):
     # --- the shadow ------------------------------------------------------------------------
     def _write_positions(self, q: np.ndarray) -> None:
         try:
-            self.shadow.check(q)
+            self._check_shadow(q)
         except SafetyError:
             self._filter.undo()  # the last command stays the last pose written
             raise
         super()._write_positions(q)
         if self.twin is not None:
             self.twin.send_positions(q)
+
+    def _check_shadow(self, q: np.ndarray) -> None:
+        floor = self._contact_floor
+        if floor is None:
+            self.shadow.check(q)
+            return
+        gap, parts = self.shadow.clearance(q)
+        if gap >= -self.shadow.tolerance:
+            self._contact_floor = None  # out of contact: the shadow's rule from now on
+            self.shadow.check(q)
+        elif gap < floor - 1e-6:
+            self.shadow.refusals += 1
+            raise SafetyError(
+                f"shadow: leaving the rest pose, the commanded pose lowers the clearance of "
+                f"{parts} to {1e3 * gap:.2f} mm (from {1e3 * floor:.2f} mm); not sent"
+            )
+        else:
+            self.shadow.checks += 1
+            self._contact_floor = max(floor, gap)
 
     # --- one thread at a time on the bus ---------------------------------------------------
     def _locked(self, fn: Callable[..., Any], *args: Any) -> Any:

@@ -38,6 +38,7 @@ from robodress.control.hil.record import (
     result_json,
     write_failed_reads,
 )
+from robodress.control.hil.rest import LeaveRest, exit_path, needs_exit
 from robodress.control.hil.shadow import ShadowCheck
 from robodress.control.session import (
     TrialObserver,
@@ -157,12 +158,28 @@ def run_session(
     q_now = precheck(bus, config)
     kin = MujocoKinematics(rig)
     shadow = ShadowCheck(rig, kin, world.obstacles)
-    shadow.check(q_now, "measured pose")
     backend = HilBackend(rig, config, shadow, bus=bus, speed_scale=scale)
+    actions: list[ActionPrimitive] = []
+    gap, parts = shadow.clearance(q_now)
+    lim = backend.limits
+    exit_lines = []
+    if needs_exit(q_now, lim.q_min, lim.q_max, gap, shadow.tolerance):
+        # A rest pose (in contact, or a joint a hair out of range): ramp out of it first.
+        clear = lambda q: shadow.clearance(q)[0]  # noqa: E731
+        path = exit_path(q_now, lim.q_min, lim.q_max, rig.arm_joint_indices, clear)
+        actions.append(LeaveRest("0:leave_rest", rig.arm_joint_indices, clear))
+        backend.leave_contact(q_now)
+        exit_lines.append(
+            f"  0 leave the rest pose ({parts} at {1e3 * gap:.1f} mm): {len(path) - 1} steps "
+            "into range and out of contact, never closer"
+        )
+        q_now = path[-1]
     solvers = SolverCache(rig, max_obstacles=len(world.obstacles.radii))
-    actions: list[ActionPrimitive] = [Track("0:to_start", [q_start], rig.arm_joint_indices)]
+    actions.append(Track("0:to_start", [q_start], rig.arm_joint_indices))
+    n_start = len(actions)  # the moves to the start pose: the first phase of a session
     actions += build_actions(t, rig, solvers, q_start)
     lines, expected, extra = plan_lines(t, rig, backend, q_now, q_start)
+    lines = exit_lines + lines
     print(
         f"robodress run: {t.name} on {len(config.joints)} servos at {port} "
         f"({config.file.baud} baud), speed scale {scale:g}"
@@ -249,11 +266,13 @@ def run_session(
                 elif camera is not None:
                     backend.gripped.update({g.effector: g.feature for g in t.grips})
                     result = _run_with_camera(
-                        ctx, scene, camera, actions, ticklog, recorder, max_seconds, t, summary
+                        ctx, scene, camera, actions, n_start, ticklog, recorder, max_seconds, t,
+                        summary,
                     )
                 else:
                     result = _run_lockstep(
-                        ctx, scene, actions, ticklog, recorder, max_seconds, scale, t, summary
+                        ctx, scene, actions, n_start, ticklog, recorder, max_seconds, scale, t,
+                        summary,
                     )
             code = _exit_code(result, backend, keys)
         except KeyboardInterrupt:
@@ -270,6 +289,9 @@ def run_session(
     summary.update(
         exit_code=code,
         stop_report=str(report) if report else None,
+        # The commands against the limits (the tick log's own check; faults excepted).
+        max_accel_ratio=ticklog.check.max_accel_ratio,
+        give_ways=backend.give_ways,
         events=[
             {"t": e.time, "kind": e.kind, "ids": list(e.ids), "detail": e.detail}
             for e in backend.events
@@ -303,6 +325,7 @@ def _run_with_camera(
     scene: Any,
     camera: Any,
     actions: list[ActionPrimitive],
+    n_start: int,
     ticklog: Ticks,
     recorder: TickRecorder,
     max_seconds: float | None,
@@ -321,7 +344,8 @@ def _run_with_camera(
     from robodress.hal.sim import SimBackend  # noqa: PLC0415
 
     backend: HilBackend = ctx.backend  # type: ignore[assignment]
-    first = Controller(ctx, ticklog, realtime=True, on_tick=recorder).run(actions[:1], max_seconds)
+    to_start = Controller(ctx, ticklog, realtime=True, on_tick=recorder)
+    first = to_start.run(actions[:n_start], max_seconds)
     if not first.completed or first.failure is not None or first.reason:
         camera.close()
         return first
@@ -348,7 +372,8 @@ def _run_with_camera(
     rest = None if max_seconds is None else max(max_seconds - first.sim_seconds, 1e-3)
     try:
         with feed:
-            second = Controller(ctx, ticklog, realtime=True, on_tick=hook).run(actions[1:], rest)
+            task_run = Controller(ctx, ticklog, realtime=True, on_tick=hook)
+            second = task_run.run(actions[n_start:], rest)
     finally:
         ctx.cloth = None
         summary["camera"] = feed.stats.to_json()
@@ -359,6 +384,7 @@ def _run_lockstep(
     ctx: ActionContext,
     scene: Any,
     actions: list[ActionPrimitive],
+    n_start: int,
     ticklog: Ticks,
     recorder: TickRecorder,
     max_seconds: float | None,
@@ -370,7 +396,8 @@ def _run_lockstep(
     from robodress.hal.sim import SimBackend  # noqa: PLC0415
 
     backend: HilBackend = ctx.backend  # type: ignore[assignment]
-    first = Controller(ctx, ticklog, realtime=True, on_tick=recorder).run(actions[:1], max_seconds)
+    to_start = Controller(ctx, ticklog, realtime=True, on_tick=recorder)
+    first = to_start.run(actions[:n_start], max_seconds)
     if not first.completed or first.failure is not None or first.reason:
         return first
     twin = SimBackend(scene, speed_scale=scale)
@@ -388,7 +415,7 @@ def _run_lockstep(
             recorder(tick, record)
 
         rest = None if max_seconds is None else max(max_seconds - first.sim_seconds, 1e-3)
-        second = Controller(ctx, ticklog, realtime=False, on_tick=hook).run(actions[1:], rest)
+        second = Controller(ctx, ticklog, realtime=False, on_tick=hook).run(actions[n_start:], rest)
         try:
             m = final_metrics(task, second, observer, ticklog, twin, ctx)
             summary["twin"] = {
