@@ -30,6 +30,7 @@ _PIECE_OFFSETS = np.array([-1.0, 0.0, 1.0])
 #: second difference, recomputed from the positions, stays within the limit after the
 #: floating-point rounding of the subtraction (relative 1e-13 at most on these scales).
 _ACCEL_SHARE = 1.0 - 1e-9
+_ROUNDING = 0.5e-9  # a conflict this small (relative to a_max * dt) is floating-point rounding
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,11 @@ def command_box(
             # Acceleration gives way: take the end of the limit/speed interval nearest to it.
             lo = np.where(empty, np.where(a_hi < v_lo, v_lo, v_hi), lo)
             hi = np.where(empty, lo, hi)
-            gave_way = empty
+            # A conflict within half the acceleration share is rounding of the exact braking
+            # bound (the window is met against the full limit): not a give-way.
+            gave_way = (lo - a_hi > _ROUNDING * dt * limits.a_max) | (
+                a_lo - hi > _ROUNDING * dt * limits.a_max
+            )
         v_lo, v_hi = lo, hi
     # ndarray.clip is np.clip without its dispatch layer (same ufunc, same result).
     lower = (q_cmd + v_lo * dt).clip(q_min, q_max)
@@ -245,7 +250,8 @@ class CommandFilter:
     current :func:`command_box`; the lag guard brakes (instead of pushing on) while the
     measured position trails the command by more than ``lag_bound`` (a stalled or
     overloaded joint is not pushed further). One speed scale governs its limits: a
-    change ramps in (:func:`scale_step`), never in one tick.
+    change ramps in (:func:`scale_step`), never in one tick, and waits while a joint
+    braking toward its limit could not keep the lower limits.
 
     Args:
         limits: Joint limits at full speed.
@@ -331,6 +337,10 @@ class CommandFilter:
             s = goal  # faster limits never force a command to change
         else:
             s = max(goal, s - scale_step(self.full_limits, self.dt, goal))
+            limits = self.full_limits.scaled(s)
+            box = command_box(limits, self.q_cmd, self.v_cmd, self.dt)
+            if box.gave_way is not None and np.count_nonzero(box.gave_way):
+                return  # a joint braking near its limit needs the old limits a tick longer
         self.speed_scale = s
         self.limits = self.full_limits.scaled(s)
 

@@ -46,11 +46,10 @@ def test_filtered_commands_never_break_limits_speed_or_acceleration(start, targe
         v = (out.q - q_prev) / DT
         assert np.all(np.abs(v) <= LIMITS.v_max + 1e-9)
         if k > 0:
-            # Acceleration may only give way where a joint limit forces it.
-            over = np.abs(v - v_prev) > LIMITS.a_max * DT + 1e-9
-            at_limit = np.isclose(out.q, LIMITS.q_min) | np.isclose(out.q, LIMITS.q_max)
-            assert np.all(~over | at_limit)
+            # From rest inside the limits the acceleration window never has to give way.
+            assert np.all(np.abs(v - v_prev) <= LIMITS.a_max * DT + 1e-9)
         q_prev, v_prev = out.q, v
+    assert f.give_ways == 0
 
 
 def test_target_inside_the_box_passes_unchanged():
@@ -109,3 +108,91 @@ def test_speed_scale_must_be_a_fraction():
     with pytest.raises(SafetyError, match="speed_scale"):
         LIMITS.scaled(1.5)
     assert LIMITS.scaled(0.5).v_max[0] == pytest.approx(0.75)
+
+
+def second_differences_ok(qs: np.ndarray, limits: JointLimits) -> bool:
+    v = np.diff(qs, axis=0) / DT
+    return bool(np.all(np.abs(v) <= limits.v_max + 1e-9)
+                and np.all(np.abs(np.diff(v, axis=0)) <= limits.a_max * DT + 1e-9))
+
+
+@settings(max_examples=100, deadline=None)
+@given(start=vec, target=vec, k=st.integers(0, 40))
+def test_seeking_a_far_target_brakes_ahead_and_rests_on_it(start, target, k):
+    f = CommandFilter(LIMITS, DT)
+    f.reset(np.clip(start, LIMITS.q_min, LIMITS.q_max))
+    for _ in range(k):  # moving somewhere else first
+        f.apply(np.clip(-target, LIMITS.q_min, LIMITS.q_max))
+    goal = np.clip(target, LIMITS.q_min, LIMITS.q_max)
+    qs = [f.q_cmd.copy()]
+    for _ in range(600):
+        qs.append(f.apply(goal, seek=True).q)
+    qs = np.array(qs)
+    np.testing.assert_allclose(qs[-1], goal, atol=1e-9)
+    assert f.at_rest and f.give_ways == 0
+    assert second_differences_ok(qs, LIMITS)
+    if k == 0:  # from rest: every joint runs toward its goal and never past it
+        d = np.sign(goal - qs[0])
+        assert np.all((qs - qs[0]) * d >= -1e-12) and np.all((goal - qs) * d >= -1e-9)
+
+
+def test_hold_ramps_to_rest_along_the_last_step():
+    f = CommandFilter(LIMITS, DT)
+    f.reset(np.zeros(N))
+    for _ in range(30):
+        f.apply(np.array([1.0, 2.0, 1.5, 0.4]))
+    step = f.v_cmd / np.linalg.norm(f.v_cmd)
+    qs = [f.q_cmd.copy()] + [f.hold() for _ in range(40)]
+    qs = np.array(qs)
+    assert f.at_rest and second_differences_ok(qs, LIMITS)
+    moves = np.diff(qs, axis=0)
+    moving = np.linalg.norm(moves, axis=1) > 0
+    assert moving.sum() >= 2  # a ramp, not a dead stop
+    # Every braking step runs on along the last step's direction (a straight line).
+    np.testing.assert_allclose(moves[moving] / np.linalg.norm(moves[moving], axis=1)[:, None],
+                               np.tile(step, (moving.sum(), 1)), atol=1e-9)
+
+
+def test_a_speed_scale_change_ramps_in():
+    f = CommandFilter(LIMITS, DT)
+    f.reset(np.array([-1.0, 0.0, -2.0, -0.5]))
+    far = np.array([1.0, 2.4, 2.0, 0.5])
+    qs, scales = [f.q_cmd.copy()], [1.0]
+    for k in range(400):
+        if k == 20:  # cruising at full speed
+            f.set_speed_scale(0.3)
+        qs.append(f.apply(far).q)
+        scales.append(f.speed_scale)
+    qs, scales = np.array(qs), np.array(scales)
+    v = np.diff(qs, axis=0) / DT
+    a = np.diff(v, axis=0) / DT
+    assert np.all(np.abs(v) <= LIMITS.v_max * scales[1:, None] + 1e-9)
+    assert np.all(np.abs(a) <= LIMITS.a_max * scales[2:, None] ** 2 + 1e-6)
+    assert 20 < np.flatnonzero(scales == 0.3)[0] and f.give_ways == 0
+    assert np.all(np.diff(scales) <= 0)
+
+
+def test_a_give_way_is_counted_and_the_limit_still_holds():
+    f = CommandFilter(LIMITS, DT)
+    f.reset(np.array([-1.0, 0.0, 0.0, 0.0]))
+    top = np.array([5.0, 0.0, 0.0, 0.0])
+    while f.q_cmd[0] < 0.6:  # fast toward the upper limit, on the braking curve
+        f.apply(top)
+    # Limits swapped in one tick (what the scale ramp never does): braking now needs more
+    # room than is left before the joint limit, which wins over the acceleration window.
+    f.limits = JointLimits(LIMITS.q_min, LIMITS.q_max, LIMITS.v_max, LIMITS.a_max * 0.05)
+    outs = [f.apply(top) for _ in range(100)]
+    assert f.give_ways > 0
+    assert any("acceleration gave way on joints [0]" in r for o in outs for r in o.reasons)
+    assert max(o.q[0] for o in outs) <= LIMITS.q_max[0]
+
+
+def test_a_joint_outside_its_range_only_moves_toward_it():
+    f = CommandFilter(LIMITS, DT)
+    rest = np.array([-1.03, 0.0, 0.0, 0.0])  # 0.03 rad below joint 0's range
+    f.reset(rest)
+    assert f.apply(np.array([-2.0, 0.0, 0.0, 0.0])).q[0] == pytest.approx(-1.03)
+    qs = [f.q_cmd.copy()] + [f.apply(np.zeros(N), seek=True).q for _ in range(200)]
+    qs = np.array(qs)
+    assert np.all(np.diff(qs[:, 0]) >= -1e-12) and qs[-1, 0] == pytest.approx(0.0)
+    assert second_differences_ok(qs, LIMITS) and f.give_ways == 0

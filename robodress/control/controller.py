@@ -149,10 +149,12 @@ class Controller:
                     backend.wait_for_tick()
                     tick_ms = (time.perf_counter() - tick_start) * 1e3
                     record["tick_ms"] = tick_ms
-                    if self.on_tick is not None:
-                        self.on_tick(tick, record)  # may add to the record (camera frames)
-                    self.ticklog.write(record)
-                    tick += 1
+                    try:
+                        if self.on_tick is not None:
+                            self.on_tick(tick, record)  # may add to the record (camera frames)
+                    finally:  # a stop raised by the hook: the tick was sent, so it is logged
+                        self.ticklog.write(record)
+                        tick += 1
                     if self.realtime and tick_ms > 1e3 * backend.control_dt * 1.05:
                         result.overruns += 1
                         consecutive_overruns += 1

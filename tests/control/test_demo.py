@@ -38,6 +38,13 @@ def test_the_run_folder_has_log_summary_and_plot(sleeve_run):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["safety_violations"] == 0
     assert summary["max_speed_ratio"] <= 1.02
+    # Every command inside the acceleration limits, the filter never giving way.
+    assert summary["max_accel_ratio"] <= 1.0 and summary["give_ways"] == 0
+    from robodress.control.ticklog import check_ticklog
+
+    check = check_ticklog(run_dir / "ticks.jsonl")  # the written log, checked again
+    lines = (run_dir / "ticks.jsonl").read_text().splitlines()
+    assert check.ok and check.ticks == len(lines) - 1, check.violations
     assert [a["status"] for a in summary["actions"]] == ["done"] * len(summary["actions"])
     assert (run_dir / "plot.png").stat().st_size > 10_000
     lines = (run_dir / "ticks.jsonl").read_text().splitlines()

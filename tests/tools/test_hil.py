@@ -280,3 +280,108 @@ def test_main_run_maps_errors_to_exit_codes(session, capsys):
     args = parser.parse_args([*base, "--task", str(task), "--yes", "--speed-scale", "1"])
     assert hil.main_run(args) == 1
     assert "servo 3 (l_shoulder_yaw) does not answer" in capsys.readouterr().err
+
+
+def commands_of(run_dir):
+    """The run's tick records, after checking them again from the file: limits kept."""
+    from robodress.control.ticklog import check_ticklog, read_ticklog
+
+    path = run_dir / "ticks.jsonl"
+    check = check_ticklog(path)
+    _, ticks = read_ticklog(path)
+    assert check.ok and check.ticks == len(ticks) > 0, check.violations
+    assert check.max_accel_ratio <= 1.0 + 1e-3  # the file's rounding (1e-6 rad) aside
+    return ticks
+
+
+def test_an_operator_stop_mid_move_and_the_max_seconds_end_brake_inside_the_limits(
+    session, rig
+):
+    emu, hw, task, runs = session
+    config = load_hw_config(hw, rig)
+    tm = config.tick_map()
+    k = rig.joint_index("r_shoulder_pitch")
+    start = emu.get(11, "Goal Position")
+    stop = threading.Event()
+
+    def press_stop_mid_move():  # as soon as the reach is well under way
+        for _ in range(2000):
+            if abs(emu.get(11, "Goal Position") - start) * tm.rad_per_tick[k] > 0.1:
+                stop.set()
+                return
+            time.sleep(0.005)
+
+    watcher = threading.Thread(target=press_stop_mid_move)
+    watcher.start()
+    code = hil.run_session(
+        hw, task, 1.0, True, None, None, None, runs_root=runs, stop_event=stop, **BUS
+    )
+    watcher.join()
+    assert code == hil.EXIT_OPERATOR
+    s, run_dir = summary_of(runs)
+    assert s["reason"] == "stopped by the operator" and s["give_ways"] == 0
+    ticks = commands_of(run_dir)
+    ramp = [i for i, t in enumerate(ticks) if t.get("stop") == "safety stop"]
+    assert len(ramp) >= 2 and ramp == list(range(ramp[0], len(ticks)))
+    q = np.array([t["q_cmd"] for t in ticks])
+    v = np.diff(q, axis=0) / rig.control_dt
+    assert np.abs(v[ramp[0] - 1]).max() > 0.3  # it was moving when the stop came
+    assert np.abs(v[-1]).max() < 1e-6  # and it rests at the end: a ramp, not a dead stop
+    # The end at max_seconds, in the middle of the reach: a ramp too.
+    assert hil.run_session(hw, task, 1.0, True, 0.5, None, None, runs_root=runs, **BUS) == 0
+    latest = max(runs.glob("*/summary.json"), key=lambda p: p.stat().st_mtime).parent
+    ticks = commands_of(latest)
+    assert [t for t in ticks if t.get("stop") == "max_seconds"]
+    q = np.array([t["q_cmd"] for t in ticks])
+    assert np.abs(np.diff(q[-2:], axis=0)).max() < 1e-9
+
+
+def test_a_session_starts_from_where_the_arms_rest(tmp_path, rig, ref_config, capsys):
+    """Every servo at raw 2048: arms hanging in contact with the torso, r_elbow out of range."""
+    import argparse
+
+    import mujoco
+
+    from robodress.hal.dynamixel.emulator import ServoSpec
+    from robodress.hal.dynamixel.registers import BAUD_RATES
+
+    baud = {v: k for k, v in BAUD_RATES.items()}[ref_config.file.baud]
+    specs = [ServoSpec(j.dxl_id, j.table.model, 2048 - j.homing_offset, baud, 48, j.homing_offset)
+             for j in ref_config.joints]
+    with Emulator(specs, mode="process") as emu:
+        hw = config_copy(tmp_path, "unused")
+        parser = argparse.ArgumentParser()
+        hil.add_run_arguments(parser)
+        args = parser.parse_args(["--hw", str(hw), "--task", "sleeve", "--yes", "--max-seconds",
+                                  "8", "--port", emu.port, "--runs", str(tmp_path / "runs")])
+        assert hil.main_run(args) == 0
+    out = capsys.readouterr().out
+    assert "leave the rest pose (torso and r_upper_arm at -" in out
+    s, run_dir = summary_of(tmp_path / "runs")
+    assert s["actions"][0]["label"] == "0:leave_rest" and s["actions"][0]["status"] == "done"
+    assert s["shadow"]["refusals"] == 0 and s["give_ways"] == 0
+    ticks = commands_of(run_dir)
+    rest = np.array([t["q_cmd"] for t in ticks if t["action"] == "0:leave_rest"])
+    # Measured with raw MuJoCo on the collision geoms (not the shadow's spheres that made
+    # the path): the rest pose overlaps, the moves out of it never come closer.
+    m = rig.mj_model
+    d = mujoco.MjData(m)
+    geoms = [g for g in range(m.ngeom) if m.geom_group[g] == 1 and m.geom_bodyid[g] > 0]
+
+    def related(a, b):
+        ba, bb = m.geom_bodyid[a], m.geom_bodyid[b]
+        return ba == bb or m.body_parentid[ba] == bb or m.body_parentid[bb] == ba
+
+    pairs = [(a, b) for i, a in enumerate(geoms) for b in geoms[i + 1:] if not related(a, b)]
+
+    def gap(q):
+        d.qpos[: rig.nq] = q
+        mujoco.mj_kinematics(m, d)
+        return min(mujoco.mj_geomDistance(m, d, a, b, 0.2, None) for a, b in pairs)
+
+    gaps = np.array([gap(q) for q in rest])
+    assert gaps[0] < -0.005 and gaps[-1] > 0.0
+    assert np.diff(gaps).min() >= -1e-6
+    r_elbow = rig.joint_index("r_elbow")
+    assert rest[0, r_elbow] < rig.q_min[r_elbow] <= rest[-1, r_elbow]
+    assert np.all(np.diff(rest[:, r_elbow]) >= -1e-12)  # only toward its range
