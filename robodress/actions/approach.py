@@ -106,3 +106,7 @@ class Approach(ActionPrimitive):
         out = self._follower.step(ctx, state)
         out.info.update(approach_goal=self.goal, opening_normal=self.normal)
         return out
+
+    def stop_target(self, ctx: ActionContext) -> np.ndarray | None:
+        """Brake along the planned trajectory (see :meth:`TrajectoryFollower.brake_target`)."""
+        return None if self._follower is None else self._follower.brake_target(ctx)

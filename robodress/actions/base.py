@@ -108,5 +108,15 @@ class ActionPrimitive(ABC):
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         """One control tick: return a target and the action's status."""
 
+    def stop_target(self, ctx: ActionContext) -> np.ndarray | None:
+        """The next command of this action's own stop ramp, or None for the backend's.
+
+        The controller asks for it every tick of a stop (a failure, the operator's stop,
+        the end at ``max_seconds``). The backend's ramp (:meth:`Backend.hold`) runs on
+        along the last step; an action whose path bends (a planned trajectory) brakes
+        along that path instead, so the stop stays where the plan was certified.
+        """
+        return None
+
     def elapsed(self, state: JointState) -> float:
         return state.stamp - self.t_start

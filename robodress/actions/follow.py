@@ -16,9 +16,9 @@ from robodress.planning.timing import ChordCheck, Trajectory, time_parameterize
 
 # IK keyframes may touch (the IK's sphere gaps are active at 0 and come back at +-1e-11 m):
 # the planner accepts contact within this numerical slack, no penetration beyond it.
-# A move starts from the last command. Alignment now stops dead on its last IK answer, but
-# it used to brake within the acceleration limits past it (measured: 0.6 mm into the other
-# arm's sphere on sleeve seed 12), and a start in contact stays allowed up to 2 mm: the
+# A move starts from the last command. Alignment brakes past its last IK answer along a
+# ramp it checked (no sphere closer than contact), and a start in contact stays allowed
+# up to 2 mm: the
 # planner leaves such a start along a line on which the overlap never deepens. A goal gets
 # only the IK's numerical slack: the move would command it and hold it (a named pose
 # raised the dressed arm 1.07 mm into the clamp on camera-fed sleeve seed 10).
@@ -111,6 +111,7 @@ class TrajectoryFollower:
         self.settle_ticks = 0
         self.retimes = 0
         self.retimes_in_a_row = 0
+        self._brake: tuple[float, float] | None = None  # (sample, rate) of a stop
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         traj = self.trajectory
@@ -136,6 +137,41 @@ class TrajectoryFollower:
         if lag <= SETTLE_TOLERANCE or self.settle_ticks * ctx.dt >= SETTLE_SECONDS:
             return StepResult(target, Status.DONE, info=info)
         return StepResult(target, info=info)
+
+    def brake_target(self, ctx: ActionContext) -> np.ndarray | None:
+        """One tick of a stop along the trajectory itself (None: off it, or at its end).
+
+        The rest of the trajectory is replayed at a rate r (samples per tick) falling from
+        1 to 0, as fast as the safety box allows (bisected each tick): every command lies
+        on the chords the plan certified, and the rig rests on the path.
+        """
+        traj = self.trajectory
+        if self._brake is None:
+            sent = min(self.k, len(traj.q)) - 1
+            if sent < 0 or np.max(np.abs(ctx.last_command() - traj.q[sent])) > OFF_TRAJECTORY:
+                return None
+            self._brake = (float(sent), 1.0)
+        u, rate = self._brake
+        if u >= len(traj.q) - 1 or rate <= 0.0:
+            return None
+        box = ctx.backend.command_box()
+        lo, hi = 0.0, rate  # the smallest rate whose next command is in the box
+        if not box.contains(self._at(u + hi)):
+            return None
+        if not box.contains(self._at(u)):
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if not box.contains(self._at(u + mid)) else (lo, mid)
+        else:
+            hi = 0.0
+        self._brake = (u + hi, hi)
+        return self._at(u + hi)
+
+    def _at(self, u: float) -> np.ndarray:
+        """The trajectory at fractional sample ``u`` (on the chord between two samples)."""
+        q = self.trajectory.q
+        i = min(int(np.floor(u)), len(q) - 2)
+        return q[i] + (u - i) * (q[i + 1] - q[i])
 
     def _retime(self, ctx: ActionContext, last: np.ndarray, sent: int) -> StepResult:
         """Brake to rest, then time the path's rest from where the command rests."""

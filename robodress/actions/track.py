@@ -52,3 +52,7 @@ class Track(ActionPrimitive):
         if self._follower is None:
             raise PlanningError("not_started", f"{self.label}: step() before start()")
         return self._follower.step(ctx, state)
+
+    def stop_target(self, ctx: ActionContext) -> np.ndarray | None:
+        """Brake along the planned trajectory (see :meth:`TrajectoryFollower.brake_target`)."""
+        return None if self._follower is None else self._follower.brake_target(ctx)

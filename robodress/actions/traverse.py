@@ -144,6 +144,10 @@ class _PlannedTraversal(ActionPrimitive):
             return StepResult(None, Status.FAILED, "timeout", f"over {self.max_seconds:g} s")
         return self._follower.step(ctx, state)
 
+    def stop_target(self, ctx: ActionContext) -> np.ndarray | None:
+        """Brake along the planned trajectory (see :meth:`TrajectoryFollower.brake_target`)."""
+        return None if self._follower is None else self._follower.brake_target(ctx)
+
 
 class Stretch(_PlannedTraversal):
     """Straighten the effector's limb by ``distance`` along anchor -> effector."""

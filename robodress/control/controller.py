@@ -181,17 +181,17 @@ class Controller:
                         outcome.status = "stopped"
                         result.reason = f"reached max_seconds={max_seconds:g}"
                         result.completed = True
-                        tick = self._ramp(tick, action, "max_seconds", backend.hold)
+                        tick = self._ramp(tick, action, "max_seconds", self._braking(action))
                         return self._finish(result, tick, t0, wall0)
                 # The next action starts from rest (its plans are timed from rest).
-                tick = self._ramp(tick, action, "action done", backend.hold)
+                tick = self._ramp(tick, action, "action done", self._braking(action))
                 outcome.t_end = backend.read_state().stamp
             result.completed = True
         except _Stop as stop:
             result.failure, result.reason = stop.failure, stop.reason
             log.warning("run stopped: %s (%s)", stop.failure, stop.reason)
             if stop.hold_measured is None:
-                tick = self._stop_ramp(tick, action, stop.failure, backend.hold)
+                tick = self._stop_ramp(tick, action, stop.failure, self._braking(action))
             else:  # stop pushing: the command goes back onto where the rig is
                 q_hold = stop.hold_measured.copy()
                 tick = self._stop_ramp(
@@ -209,7 +209,7 @@ class Controller:
             if isinstance(exc, HardwareError):
                 self.ticklog.mark_fault()  # the servos' own stop: not a commanded ramp
             if not isinstance(exc, (HardwareError, SimulationError)):
-                tick = self._stop_ramp(tick, action, result.failure, backend.hold)
+                tick = self._stop_ramp(tick, action, result.failure, self._braking(action))
             backend.safe_stop()
         return self._finish(result, tick, t0, wall0)
 
@@ -231,6 +231,16 @@ class Controller:
             "give_ways": backend.give_ways,
             "step_ms": step_ms,
         }
+
+    def _braking(self, action: ActionPrimitive | None) -> Callable[[], CommandReport]:
+        """One tick of a stop: the action's own ramp (along its path), else the backend's."""
+        backend = self.ctx.backend
+
+        def send() -> CommandReport:
+            q = action.stop_target(self.ctx) if action is not None else None
+            return backend.hold() if q is None else backend.send_positions(q)
+
+        return send
 
     def _ramp(
         self,

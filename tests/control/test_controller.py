@@ -289,3 +289,25 @@ def test_drag_turns_its_offset_about_the_limb_around_a_blocked_target(rig):
     ctx.world.obstacles = ObstacleSpheres.empty()
     drag._solve_turning(ctx, limb, [axis, axis], offset)
     assert drag.turns == [0, 0]  # nothing in the way: no turn
+
+
+@pytest.mark.parametrize("stop_at", [0.25, 0.5])
+def test_a_move_stopped_at_max_seconds_brakes_to_rest_along_its_path(rig, stop_at):
+    elbow, shoulder = rig.joint_index("r_elbow"), rig.joint_index("r_shoulder_pitch")
+    backend, ctx, log = make(rig)
+    corner, goal = rig.home.copy(), rig.home.copy()
+    corner[elbow] += 0.8
+    goal[elbow] += 0.8
+    goal[shoulder] += 0.5
+    track = Track("track", [corner, goal], np.array([shoulder, elbow]))
+    result = Controller(ctx, log).run([track], max_seconds=stop_at)
+    assert result.completed and result.reason == f"reached max_seconds={stop_at:g}"
+    ramp = [i for i, r in enumerate(log.records) if r.get("stop") == "max_seconds"]
+    assert len(ramp) >= 3 and ramp == list(range(ramp[0], len(log.records)))
+    q = np.array([r["q_cmd"] for r in log.records])
+    v = np.diff(q, axis=0) / rig.control_dt
+    assert np.abs(v[ramp[0] - 1]).max() > 0.5  # moving when the time was up
+    assert np.abs(v[-1]).max() < 1e-9 and backend.at_rest
+    # The ramp stays on the planned path (the corner cut by the timing aside: < 1 mrad).
+    assert distance_to_polyline(q, np.array([rig.home, corner, goal])).max() < 1e-3
+    assert log.check.max_accel_ratio <= 1.0 and log.check.ticks == len(q)  # before rounding
