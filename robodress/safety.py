@@ -379,7 +379,7 @@ class CommandFilter:
         box = self._next_box()
         wanted = q_target
         if seek:
-            v = seek_velocity(self.q_cmd, q_target, self.limits, self.dt)
+            v = seek_velocity(self.q_cmd, q_target, self._seek_limits(), self.dt)
             wanted = self.q_cmd + v * self.dt
         q, clipped = clamp_to_box(wanted, box)
         clipped = np.abs(q - q_target) > 1e-12 if seek else clipped
@@ -388,6 +388,13 @@ class CommandFilter:
             reasons.append(f"clipped joints {np.flatnonzero(clipped).tolist()} to the tick box")
         self._advance(q)
         return ClampResult(q.copy(), clipped, False, tuple(reasons))
+
+    def _seek_limits(self) -> JointLimits:
+        """Brake ahead with the lowest acceleration a running scale ramp will reach."""
+        if self.target_scale >= self.speed_scale:
+            return self.limits
+        low = self.full_limits.scaled(self.target_scale)
+        return JointLimits(self.limits.q_min, self.limits.q_max, self.limits.v_max, low.a_max)
 
     def hold(self) -> np.ndarray:
         """One tick of the stop ramp: every joint slows within its acceleration limit.

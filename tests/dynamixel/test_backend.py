@@ -253,6 +253,34 @@ def test_a_failed_read_blocks_the_next_write(make, rig):
         assert emu.goal_log()[14]
 
 
+def test_a_failed_read_brakes_a_moving_goal_inside_the_limits(make, rig):
+    be, emu = make()
+    elbow = rig.joint_index("r_elbow")
+    with be:
+        q = be.read_state().q
+        target = q.copy()
+        target[elbow] += 0.5
+        sent = [be.last_command()]
+        for _ in range(8):  # speeding up toward the target
+            sent.append(be.send_positions(target).q_commanded)
+            be.wait_for_tick()
+        emu.silence(1)
+        be.wait_for_tick()  # this cycle's read fails
+        emu.goal_log()
+        report = be.send_positions(target)
+        assert report.held and report.reasons[0].endswith("; braking")
+        sent.append(report.q_commanded)
+        emu.sync()
+        written = emu.goal_log()[14]
+        # The goal went on, slower: a braking step, not a dead stop on the last goal.
+        assert len(written) == 1
+        tm = be.tick_map
+        assert written[0][-1] == int(tm.to_ticks(report.q_commanded)[elbow])
+        v = np.diff(np.array(sent)[:, elbow]) / be.control_dt
+        assert 0 < v[-1] < v[-2]
+        assert np.abs(np.diff(v)).max() <= rig.a_max[elbow] * be.control_dt + 1e-9
+
+
 def test_a_late_reply_is_not_taken_for_fresh_data(make, rig, tmp_path):
     be, emu = make(variant(tmp_path, read_retries=0))
     with be:

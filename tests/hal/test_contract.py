@@ -118,3 +118,31 @@ def test_cloth_observation_is_none_or_well_formed(backend_and_ticks):
 
 def test_backend_is_a_backend(backend_and_ticks):
     assert isinstance(backend_and_ticks[0], Backend)
+
+
+def test_hold_at_brakes_onto_a_far_pose_and_a_scale_change_ramps_in(backend_and_ticks, rig):
+    backend, _ = backend_and_ticks
+    with backend:
+        q0 = backend.last_command()
+        goal = q0.copy()
+        j = rig.joint_index("r_elbow")
+        goal[j] = q0[j] + 0.3  # far: many ticks away
+        sent = [q0]
+        for k in range(200):
+            if k == 5:
+                backend.set_speed_scale(0.5)
+            sent.append(backend.hold_at(goal).q_commanded)
+            backend.wait_for_tick()
+            if backend.at_rest and np.array_equal(backend.last_command(), sent[-1]) and k > 10:
+                break
+        sent = np.array(sent)
+        assert backend.speed_scale == 0.5 and backend.limits.v_max[j] == 0.5 * rig.v_max[j]
+        np.testing.assert_allclose(sent[-1], goal, atol=1e-9)  # rests on it: no overshoot
+        assert np.all(np.diff(sent[:, j]) >= -1e-12) and backend.give_ways == 0
+        v = np.diff(sent[:, j]) / backend.control_dt
+        assert np.abs(v).max() <= rig.v_max[j] + 1e-9
+        assert np.abs(np.diff(v)).max() <= rig.a_max[j] * backend.control_dt + 1e-9
+        assert np.abs(v[-20:]).max() <= 0.5 * rig.v_max[j] + 1e-9  # the lower scale holds
+        for _ in range(40):  # hold(): a stop ramp that stays at rest
+            assert np.array_equal(backend.hold().q_commanded, sent[-1])
+            backend.wait_for_tick()

@@ -390,7 +390,7 @@ class DynamixelBackend(Backend):
         f = self._filter
         goal = f.q_cmd.copy()
         goal[k] = self._gripper_target
-        return float(f.q_cmd[k] + seek_velocity(f.q_cmd, goal, f.limits, self._dt)[k] * self._dt)
+        return float(f.q_cmd[k] + seek_velocity(f.q_cmd, goal, self.limits, self._dt)[k] * self._dt)
 
     def _write_goal(self, q: np.ndarray) -> None:
         """One Sync Write of Goal Position for joint angles ``q`` [rad] (``TickMap.to_ticks``)."""
