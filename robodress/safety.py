@@ -310,9 +310,10 @@ class CommandFilter:
         return self.v_cmd is None or float(np.max(np.abs(self.v_cmd), initial=0.0)) <= 1e-9
 
     def box(self) -> CommandBox:
-        """The box the next command must lie in (the IK's bounds)."""
+        """The box the next command must lie in (the IK's bounds; a scale ramp steps first)."""
         if self.q_cmd is None:
             raise SafetyError("the command filter has no start pose: call reset() first")
+        self._ramp_scale()
         return command_box(self.limits, self.q_cmd, self.v_cmd, self.dt)
 
     def prepare(self) -> None:
@@ -324,8 +325,8 @@ class CommandFilter:
         arrays are never changed in place: every update assigns new ones).
         """
         if self.q_cmd is not None:
-            self._ramp_scale()
-            self._prepared = (self.limits, self.dt, self.q_cmd, self.v_cmd, self.box())
+            box = self.box()
+            self._prepared = (self.limits, self.dt, self.q_cmd, self.v_cmd, box)
 
     def _ramp_scale(self) -> None:
         """One tick of the speed scale's ramp toward its target (once per command)."""

@@ -109,6 +109,7 @@ class Controller:
         self.realtime = realtime
         self.max_overruns = max_overruns
         self.on_tick = on_tick
+        self._ramp_tick = 0
 
     def run(self, actions: list[ActionPrimitive], max_seconds: float | None = None) -> RunResult:
         """Run ``actions`` in order; stop at the first failure (and end in a safe stop)."""
@@ -264,13 +265,14 @@ class Controller:
             return goal is None or float(np.max(np.abs(backend.last_command() - goal))) < 1e-9
 
         for _ in range(int(MAX_RAMP_SECONDS / backend.control_dt)):
+            self._ramp_tick = tick  # where a fault during the ramp leaves the count
             if resting():
                 return tick
             tick_start = time.perf_counter()
             state = backend.read_state()
             report = send()
             record = self._record(tick, state, action, report, 0.0)
-            record["stop"] = why
+            record.update(stop=why, info={})
             backend.wait_for_tick()
             record["tick_ms"] = (time.perf_counter() - tick_start) * 1e3
             if self.on_tick is not None:
@@ -298,7 +300,9 @@ class Controller:
             return self._ramp(tick, action, why or "stop", send, goal)
         except RobodressError as exc:
             log.warning("stop ramp ended by %s: %s", type(exc).__name__, exc)
-            return tick
+            if isinstance(exc, HardwareError):
+                self.ticklog.mark_fault()
+            return self._ramp_tick
 
     def _check_stall(self, q: np.ndarray, outcome: ActionOutcome) -> None:
         """Stop the run when an arm joint trails its last command by more than the bound.

@@ -250,6 +250,10 @@ class Backend(ABC):
         f = self._filter
         return brake_path(f.q_cmd, f.v_cmd, f.limits, f.dt)
 
+    def _unsend(self) -> None:
+        """For a subclass whose write of the last command failed: the one before is last again."""
+        self._filter.undo()
+
     def _command(self, q_target: np.ndarray, run: Callable[[], ClampResult]) -> CommandReport:
         """Run the filter (``run``), write its command and report it."""
         result = run()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import robodress.ik.solve as solve_module
+from robodress.errors import IKError
 from robodress.ik import IKRequest, NoSafePoseError
 from robodress.ik.sqp import SQPOutcome
 
@@ -37,12 +38,24 @@ def test_a_penetrating_q_n_yields_a_safe_pose(rig, kin, tick_solver, keyframe_so
 def test_q_n_outside_the_joint_limits_yields_a_pose_inside(rig, kin, tick_solver):
     q_n = rig.home.copy()
     elbow = rig.joint_index("r_elbow")
-    q_n[elbow] = rig.q_min[elbow] - 0.3
+    # Outside by less than one tick of its speed window: the box reaches into the range.
+    q_n[elbow] = rig.q_min[elbow] - 0.5 * rig.v_max[elbow] * rig.control_dt
     target = kin.site_pose(rig.home, "r_hand").p_world
     box = tick_box(rig, q_n)
     res = tick_solver.solve(IKRequest(targets=target, q_n=q_n, box=box, direction=[1, 0, 0]))
     assert np.all(res.q >= rig.q_min - 1e-6) and np.all(res.q <= rig.q_max + 1e-6)
     assert box.contains(res.q, tol=1e-6)
+
+
+def test_q_n_far_outside_the_joint_limits_is_refused_not_jumped_from(rig, kin, tick_solver):
+    q_n = rig.home.copy()
+    elbow = rig.joint_index("r_elbow")
+    q_n[elbow] = rig.q_min[elbow] - 0.3  # the safety box only moves it toward its range
+    box = tick_box(rig, q_n)
+    assert box.upper[elbow] < rig.q_min[elbow] and box.lower[elbow] == q_n[elbow]
+    target = kin.site_pose(rig.home, "r_hand").p_world
+    with pytest.raises(IKError, match="box must be non-empty"):
+        tick_solver.solve(IKRequest(targets=target, q_n=q_n, box=box, direction=[1, 0, 0]))
 
 
 @pytest.fixture

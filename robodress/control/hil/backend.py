@@ -89,7 +89,7 @@ class HilBackend(DynamixelBackend):
         try:
             self._check_shadow(q)
         except SafetyError:
-            self._filter.undo()  # the last command stays the last pose written
+            self._unsend()  # the last command stays the last pose written
             raise
         super()._write_positions(q)
         if self.twin is not None:
