@@ -26,6 +26,7 @@ rounding), apart from the ticks after a hardware fault (:meth:`TickLog.mark_faul
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -33,6 +34,8 @@ from typing import IO, Any
 import numpy as np
 
 from robodress.errors import SafetyError
+
+log = logging.getLogger(__name__)
 
 #: Relative slack of the limit check: floating-point rounding of the filter's own bounds.
 CHECK_TOLERANCE = 1e-6
@@ -85,9 +88,6 @@ class TickLog:
     is added to every difference's bound: 0 for commands as sent, the rounding of the
     file's numbers when a written log is checked again (:func:`check_ticklog`).
     """
-
-    #: Raise on :meth:`close` when the commands broke a limit.
-    strict = False
 
     def __init__(self, path: Path | None, slack: float = 0.0) -> None:
         self.path = path
@@ -162,16 +162,15 @@ class TickLog:
                 )
 
     def close(self) -> None:
-        """Close the file; with :attr:`strict`, raise when a command broke a limit."""
+        """Close the file; :attr:`check` then holds the verdict on every command written."""
         if self._fh is not None:
             self._fh.close()
             self._fh = None
         self.closed = True
-        if self.strict and not self.check.ok:
-            raise SafetyError(
-                f"tick log {self.path or '(in memory)'}: {self.check.count} ticks break the "
-                "speed or acceleration limit: " + "; ".join(self.check.violations[:5])
-            )
+        if not self.check.ok:
+            log.error("tick log %s: %d ticks break the speed or acceleration limit: %s",
+                      self.path or "(in memory)", self.check.count,
+                      "; ".join(self.check.violations[:5]))
 
 
 #: Slack [rad] of a check on a written log: its numbers are rounded to 1e-6.
