@@ -33,14 +33,16 @@ class StepResult:
     """One tick of an action.
 
     Attributes:
-        q_target: Joint target for the whole rig [rad], shape (nq,), or None to hold.
+        q_target: Joint target for the whole rig [rad], shape (nq,), or None to hold
+            (brake to rest and stay there).
         status: RUNNING, DONE or FAILED.
         failure: The failure class when FAILED (see :mod:`robodress.control.metrics`).
         reason: Human-readable reason for a failure.
         info: Numbers for the tick log (JSON-serialisable).
-        stop: Bring the commanded velocity to zero now (hold where the last command is),
-            even against the acceleration bound: used when continuing the motion would
-            break a harder rule (a collision the speed window cannot brake for).
+        stop: Brake this tick instead of following a target (one tick of the stop ramp,
+            inside the acceleration limits); the controller brakes on to rest when the
+            action ends. Used when continuing the motion would break a harder rule; the
+            actions keep their commands brakeable, so the ramp stays collision-free.
     """
 
     q_target: np.ndarray | None
@@ -86,7 +88,7 @@ class ActionContext:
 
     def last_command(self) -> np.ndarray:
         """The last safe command (where the next tick's speed window is centred) [rad]."""
-        return self.backend.filter.q_cmd.copy()
+        return self.backend.last_command()
 
 
 class ActionPrimitive(ABC):
@@ -105,6 +107,16 @@ class ActionPrimitive(ABC):
     @abstractmethod
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         """One control tick: return a target and the action's status."""
+
+    def stop_target(self, ctx: ActionContext) -> np.ndarray | None:
+        """The next command of this action's own stop ramp, or None for the backend's.
+
+        The controller asks for it every tick of a stop (a failure, the operator's stop,
+        the end at ``max_seconds``). The backend's ramp (:meth:`Backend.hold`) runs on
+        along the last step; an action whose path bends (a planned trajectory) brakes
+        along that path instead, so the stop stays where the plan was certified.
+        """
+        return None
 
     def elapsed(self, state: JointState) -> float:
         return state.stamp - self.t_start

@@ -16,9 +16,9 @@ from robodress.planning.timing import ChordCheck, Trajectory, time_parameterize
 
 # IK keyframes may touch (the IK's sphere gaps are active at 0 and come back at +-1e-11 m):
 # the planner accepts contact within this numerical slack, no penetration beyond it.
-# A move starts from the last command. Alignment now stops dead on its last IK answer, but
-# it used to brake within the acceleration limits past it (measured: 0.6 mm into the other
-# arm's sphere on sleeve seed 12), and a start in contact stays allowed up to 2 mm: the
+# A move starts from the last command. Alignment brakes past its last IK answer along a
+# ramp it checked (no sphere closer than contact), and a start in contact stays allowed
+# up to 2 mm: the
 # planner leaves such a start along a line on which the overlap never deepens. A goal gets
 # only the IK's numerical slack: the move would command it and hold it (a named pose
 # raised the dressed arm 1.07 mm into the clamp on camera-fed sleeve seed 10).
@@ -84,9 +84,9 @@ class TrajectoryFollower:
     The samples are certified (on the planned path, straight steps between them checked)
     only while the safety filter passes each one unchanged. When the backend held a
     command (a Dynamixel write blocked by a stale read) or the filter clipped one, the
-    trajectory is no longer where the rig is: the follower stops the command dead and
-    times the rest of the path again from there, rather than letting the filter chase
-    later samples off the path.
+    trajectory is no longer where the rig is: the follower brakes the command to rest
+    (a ramp along its last step) and times the rest of the path again from there,
+    rather than letting the filter chase later samples off the path.
 
     Args:
         trajectory: The timed path; ``q[0]`` is the last command when following starts.
@@ -111,6 +111,7 @@ class TrajectoryFollower:
         self.settle_ticks = 0
         self.retimes = 0
         self.retimes_in_a_row = 0
+        self._brake: tuple[float, float] | None = None  # (sample, rate) of a stop
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         traj = self.trajectory
@@ -137,8 +138,46 @@ class TrajectoryFollower:
             return StepResult(target, Status.DONE, info=info)
         return StepResult(target, info=info)
 
+    def brake_target(self, ctx: ActionContext) -> np.ndarray | None:
+        """One tick of a stop along the trajectory itself (None: off it, or at its end).
+
+        The rest of the trajectory is replayed at a rate r (samples per tick) falling from
+        1 to 0, as fast as the safety box allows (bisected each tick): every command lies
+        on the chords the plan certified, and the rig rests on the path.
+        """
+        traj = self.trajectory
+        if self._brake is None:
+            sent = min(self.k, len(traj.q)) - 1
+            if sent < 0 or np.max(np.abs(ctx.last_command() - traj.q[sent])) > OFF_TRAJECTORY:
+                return None
+            self._brake = (float(sent), 1.0)
+        u, rate = self._brake
+        if u >= len(traj.q) - 1 or rate <= 0.0:
+            return None
+        box = ctx.backend.command_box()
+        lo, hi = 0.0, rate  # the smallest rate whose next command is in the box
+        if not box.contains(self._at(u + hi)):
+            return None
+        if not box.contains(self._at(u)):
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if not box.contains(self._at(u + mid)) else (lo, mid)
+        else:
+            hi = 0.0
+        self._brake = (u + hi, hi)
+        return self._at(u + hi)
+
+    def _at(self, u: float) -> np.ndarray:
+        """The trajectory at fractional sample ``u`` (on the chord between two samples)."""
+        q = self.trajectory.q
+        i = min(int(np.floor(u)), len(q) - 2)
+        return q[i] + (u - i) * (q[i + 1] - q[i])
+
     def _retime(self, ctx: ActionContext, last: np.ndarray, sent: int) -> StepResult:
-        """Hold at ``last`` (velocity zero) and time the path's rest from there."""
+        """Brake to rest, then time the path's rest from where the command rests."""
+        if not ctx.backend.at_rest:
+            # The stop ramp runs on along the last step (inside the acceleration limits).
+            return StepResult(None, info={"braking": True}, stop=True)
         traj, w = self.trajectory, self.watched
         # The sample nearest the real command, among those sent: the path goes on after it.
         j = int(np.argmin(np.max(np.abs(traj.q[: sent + 1, w] - last[w]), axis=1)))

@@ -16,6 +16,7 @@ from robodress.hal.base import Backend, ClothObservation, CommandReport, JointSt
 from robodress.hal.dynamixel.backend import DynamixelBackend
 from robodress.hal.dynamixel.config import HardwareConfig
 from robodress.model import RigModel
+from robodress.safety import ClampResult
 
 log = logging.getLogger(__name__)
 
@@ -46,11 +47,22 @@ class HilBackend(DynamixelBackend):
         self.keepalive_error: RobodressError | None = None
         self._lock = threading.RLock()
         self._last_bus = 0.0
-        self._sent: np.ndarray | None = None
         self._quit = threading.Event()
         self._thread: threading.Thread | None = None
         self.twin: Backend | None = None
         self._t_attach = self._twin0 = 0.0
+        self._contact_floor: float | None = None
+
+    # --- leaving a rest pose in contact ----------------------------------------------------
+    def leave_contact(self, q_rest: np.ndarray) -> None:
+        """Accept writes in contact while they never lower the clearance below ``q_rest``'s.
+
+        For a session that starts where the arms rest touching the torso: each write may
+        overlap beyond the shadow's tolerance only if its clearance is no lower than every
+        earlier one's (the rig moves out of contact, never deeper); the first write
+        within the tolerance ends this mode and the shadow's rule applies again.
+        """
+        self._contact_floor = self.shadow.clearance(q_rest)[0]
 
     # --- the twin in lockstep --------------------------------------------------------------
     def attach_twin(self, twin: Backend) -> None:
@@ -75,15 +87,32 @@ class HilBackend(DynamixelBackend):
     # --- the shadow ------------------------------------------------------------------------
     def _write_positions(self, q: np.ndarray) -> None:
         try:
-            self.shadow.check(q)
+            self._check_shadow(q)
         except SafetyError:
-            if self._sent is not None:
-                self.filter.reset(self._sent)  # the safe stop holds the last pose written
+            self._unsend()  # the last command stays the last pose written
             raise
         super()._write_positions(q)
-        self._sent = q.copy()
         if self.twin is not None:
             self.twin.send_positions(q)
+
+    def _check_shadow(self, q: np.ndarray) -> None:
+        floor = self._contact_floor
+        if floor is None:
+            self.shadow.check(q)
+            return
+        gap, parts = self.shadow.clearance(q)
+        if gap >= -self.shadow.tolerance:
+            self._contact_floor = None  # out of contact: the shadow's rule from now on
+            self.shadow.check(q)
+        elif gap < floor - 1e-6:
+            self.shadow.refusals += 1
+            raise SafetyError(
+                f"shadow: leaving the rest pose, the commanded pose lowers the clearance of "
+                f"{parts} to {1e3 * gap:.2f} mm (from {1e3 * floor:.2f} mm); not sent"
+            )
+        else:
+            self.shadow.checks += 1
+            self._contact_floor = max(floor, gap)
 
     # --- one thread at a time on the bus ---------------------------------------------------
     def _locked(self, fn: Callable[..., Any], *args: Any) -> Any:
@@ -95,7 +124,6 @@ class HilBackend(DynamixelBackend):
 
     def connect(self) -> None:
         self._locked(super().connect)
-        self._sent = self.filter.q_cmd.copy()
         if self.keepalive and self._thread is None:
             self._quit.clear()
             self._thread = threading.Thread(
@@ -114,8 +142,8 @@ class HilBackend(DynamixelBackend):
         s = self._locked(super().read_state)
         return s if self.twin is None else JointState(s.q, s.qd, self._stamp(s.stamp))
 
-    def send_positions(self, q_target: np.ndarray) -> CommandReport:
-        return self._locked(super().send_positions, q_target)
+    def _command(self, q_target: np.ndarray, run: Callable[[], ClampResult]) -> CommandReport:
+        return self._locked(super()._command, q_target, run)
 
     def wait_for_tick(self) -> float:
         t = self._locked(super().wait_for_tick)
