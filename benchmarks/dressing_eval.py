@@ -6,6 +6,11 @@ and its resolution (about 500 or about 1000 vertices), seeded per trial. Prints 
 table of outcomes and, with --json, one JSON object as the last line.
 
     python benchmarks/dressing_eval.py --task sleeve --trials 20 --seed 0 --json
+
+With ``--save-states DIR`` each trial writes ``DIR/<task>-seed<N>/``: ``ticks.jsonl``
+(the run-folder format), ``summary.json`` (the trial's metrics, its variation and
+``feature``, the opening its success test uses) and ``final.npz`` (the end state: see
+:mod:`robodress.control.end_state`).
 """
 
 from __future__ import annotations
@@ -18,12 +23,15 @@ import sys
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def _trial(args: tuple[str, int, str] | tuple[str, int, str, bool | None]) -> dict:
+def _trial(args: tuple) -> dict:
+    """One trial: (task, seed, cloth source[, markers[, save-states folder]]) -> its metrics."""
     import logging
+    from dataclasses import asdict
 
     import numpy as np
 
@@ -34,6 +42,7 @@ def _trial(args: tuple[str, int, str] | tuple[str, int, str, bool | None]) -> di
     logging.disable(logging.WARNING)
     task_name, seed, cloth_source = args[:3]
     markers = args[3] if len(args) > 3 else None
+    save_root = args[4] if len(args) > 4 else None
     path = resolve_task_path(task_name)
     task = with_markers(load_task(path), markers)
     if cloth_source != task.cloth_source:
@@ -44,11 +53,33 @@ def _trial(args: tuple[str, int, str] | tuple[str, int, str, bool | None]) -> di
     q0 = pose_vector(rig, rig.home, task.poses[task.start_pose])
     holder = task.grips[0].effector if task.grips else "l_clamp"
     variation = TrialVariation.sample(rng, rig, kin, q0, holder)
+    run_dir = Path(save_root) / f"{task.name}-seed{seed}" if save_root else None
+    if run_dir is not None:
+        run_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    metrics, _ = run_trial(task, path, variation, seed=seed, rig=rig)
+    metrics, _ = run_trial(
+        task,
+        path,
+        variation,
+        seed=seed,
+        rig=rig,
+        run_dir=run_dir,
+        state_path=run_dir / "final.npz" if run_dir else None,
+    )
     out = metrics.to_json()
-    out.pop("actions")
+    actions = out.pop("actions")
     out.update(seed=seed, n_vertices=variation.n_vertices, trial_wall=time.perf_counter() - t0)
+    if run_dir is not None:
+        summary = {
+            "task": task.name,
+            "task_file": str(path),
+            "feature": task.success.feature,
+            **out,
+            "variation": asdict(variation),
+            "actions": actions,
+            "files": {"ticks": "ticks.jsonl", "final": "final.npz"},
+        }
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return out
 
 
@@ -69,10 +100,16 @@ def main(argv: list[str] | None = None) -> int:
         help="with --cloth-source camera: garment dots as the task says, or forced",
     )
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--save-states",
+        metavar="DIR",
+        help="write each trial's ticks.jsonl, summary.json and final.npz to DIR/<task>-seed<N>/",
+    )
     args = parser.parse_args(argv)
     trials = 3 if args.quick else args.trials
     markers = {"task": None, "on": True, "off": False}[args.markers]
-    jobs = [(args.task, args.seed + k, args.cloth_source, markers) for k in range(trials)]
+    save = str(Path(args.save_states).resolve()) if args.save_states else None
+    jobs = [(args.task, args.seed + k, args.cloth_source, markers, save) for k in range(trials)]
     t0 = time.perf_counter()
     results = []
     with ProcessPoolExecutor(max_workers=min(args.workers, trials)) as pool:

@@ -38,8 +38,9 @@ Intermediate goal (cube map around the effector, faces +x -x +y -y +z -z of R_wo
 
 Success tests:
     feature_crossed(loop_points (k,3), seg_start (3,), seg_end (3,)) -> bool
-    limb_progress(feature_points (k,3), polyline (p,3)) -> float [m]
-    dressed_ratio(feature_points (k,3), polyline (p,3)) -> float in 0..1
+    limb_link(loop_points (k,3), limb (p,3): hand tip, wrist, elbow, shoulder) -> LimbLink
+        (linking number, crossings, position [m] from the wrist, unclamped ratios,
+        off_the_end); limb_radii(limb (p,3), capsules) -> (p-1,) [m]
     pierced(vertices (n,3), edges (e,2), capsules [(p0, p1, radius), ...], depth=0.01) -> bool
     piercing_edges(same args) -> (j,) edge indices
 """
@@ -50,14 +51,9 @@ from robodress.cloth.garment import Garment
 from robodress.cloth.geodesic import feature_distance, mesh_distance
 from robodress.cloth.goal import AlignmentGoal
 from robodress.cloth.jacket import make_jacket
+from robodress.cloth.limb_link import LimbLink, limb_link, limb_radii
 from robodress.cloth.sleeve import make_sleeve
-from robodress.cloth.success import (
-    dressed_ratio,
-    feature_crossed,
-    limb_progress,
-    pierced,
-    piercing_edges,
-)
+from robodress.cloth.success import feature_crossed, pierced, piercing_edges
 from robodress.cloth.two_layer import TwoLayerMesh
 from robodress.cloth.vest import make_vest
 
@@ -67,11 +63,12 @@ __all__ = [
     "Feature",
     "Garment",
     "GoalPick",
+    "LimbLink",
     "TwoLayerMesh",
-    "dressed_ratio",
     "feature_crossed",
     "feature_distance",
-    "limb_progress",
+    "limb_link",
+    "limb_radii",
     "make_jacket",
     "make_sleeve",
     "make_vest",

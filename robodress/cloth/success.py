@@ -1,10 +1,10 @@
-"""Did the body part get through? Crossing, limb progress, dressed ratio and piercing.
+"""Did the body part get through? The alignment's crossing test and piercing.
 
 - :func:`feature_crossed` is the seed's alignment test: the segment from the
   effector's parent joint to its centre crosses the feature's best-fit plane inside
-  the feature's outline projected on that plane.
-- :func:`limb_progress` / :func:`dressed_ratio` measure how far along a limb polyline
-  (wrist, elbow, shoulder) a feature has travelled, as the dressing literature does.
+  the feature's outline projected on that plane. It judges a hand entering an open,
+  near-planar opening; whether a limb is dressed at the end is topological (a folded
+  rim fools a plane): see :mod:`robodress.cloth.limb_link`.
 - :func:`pierced` tells a pierced cloth from an aligned one: the crossing test alone
   cannot, when the effector pushed through between vertices.
 """
@@ -65,46 +65,6 @@ def _inside_polygon(point: NDArray[np.float64], poly: NDArray[np.float64]) -> bo
     with np.errstate(divide="ignore", invalid="ignore"):
         x_cross = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
     return bool(np.count_nonzero(straddle & (x_cross > x)) % 2)
-
-
-def limb_progress(feature_points: ArrayLike, polyline: ArrayLike) -> float:
-    """How far along a limb a feature's centroid is [m], from the polyline's first point.
-
-    The centroid is projected onto the closest point of the polyline (the first
-    segment extended backward, the last forward): the result is the arc length from
-    the first point (the wrist) to that projection, negative before entering.
-
-    Args:
-        feature_points: Feature loop vertices, world [m]. Shape (k, 3).
-        polyline: Limb joints from the free end inward, e.g. wrist, elbow, shoulder,
-            world [m]. Shape (p, 3), p >= 2.
-    """
-    c = np.asarray(feature_points, dtype=np.float64).reshape(-1, 3).mean(axis=0)
-    line = np.asarray(polyline, dtype=np.float64).reshape(-1, 3)
-    seg = np.diff(line, axis=0)
-    length = np.linalg.norm(seg, axis=1)
-    safe = np.where(length > 0.0, length, 1.0)
-    t = np.einsum("ij,ij->i", c - line[:-1], seg) / safe**2
-    lo = np.zeros(len(seg))
-    hi = np.ones(len(seg))
-    lo[0], hi[-1] = -np.inf, np.inf
-    t = np.where(length > 0.0, np.clip(t, lo, hi), 0.0)
-    closest = line[:-1] + t[:, None] * seg
-    k = int(np.argmin(np.linalg.norm(closest - c, axis=1)))
-    return float(length[:k].sum() + t[k] * length[k])
-
-
-def dressed_ratio(feature_points: ArrayLike, polyline: ArrayLike) -> float:
-    """:func:`limb_progress` over the polyline's length, clamped to 0..1.
-
-    With the armhole loop and the wrist-elbow-shoulder polyline this is the
-    whole-arm ratio; with the elbow-shoulder segment, the upper-arm ratio.
-    """
-    line = np.asarray(polyline, dtype=np.float64).reshape(-1, 3)
-    total = float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum())
-    if total <= 0.0:
-        return 0.0
-    return float(np.clip(limb_progress(feature_points, line) / total, 0.0, 1.0))
 
 
 PIERCE_DEPTH = 0.01  # [m] how far inside a capsule's surface an edge must pass to pierce it

@@ -1,78 +1,89 @@
 """Dressing metrics, defined as the dressing literature does so numbers compare.
 
-- ``whole_arm_ratio``: the armhole loop's centroid projected onto the
-  wrist-elbow-shoulder polyline; arc length from the wrist over the polyline's
-  length, clamped to [0, 1] (One Policy to Dress Them All, RSS 2023).
-- ``upper_arm_ratio``: the same on the elbow-shoulder segment.
+- The opening is on the limb only if its loop links the limb's axis (hand tip - wrist -
+  elbow - shoulder, run on far past both ends): see :mod:`robodress.cloth.limb_link`.
+- ``whole_arm_ratio``: arc length from the wrist to where the axis crosses the opening,
+  over wrist to shoulder (One Policy to Dress Them All, RSS 2023), unclamped: above 1
+  past the shoulder; 0 when the opening is not on the limb.
+- ``upper_arm_ratio``: the same from the elbow, over elbow to shoulder.
 - ``sleeve_on_arm_m``: the arc length itself [m] (Assistive Gym's dressing reward;
   success there at >= 0.4 m on an adult arm).
-- Failure classes: :data:`FAILURES` (Kapusta et al.'s miss / caught, plus ours).
+- Failure classes: :class:`Failure`, one list for the controller, the metrics, the
+  evaluation and the docs (Kapusta et al.'s miss / caught, plus ours).
 - Safety: measured joint speed over the limit, from consecutive measured positions.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
-from robodress.cloth import dressed_ratio, limb_progress
+from robodress.cloth.limb_link import OFF_THE_END, LimbLink
 
-FAILURES = (
-    "miss",
-    "caught",
-    "pierced",
-    "wrong opening",
-    "grip lost",
-    "blocked",
-    "IK or planning failure",
-    "sim diverged",
-    "timeout",
-)
+
+class Failure(StrEnum):
+    """Why a trial or a run did not dress the limb (the value is what logs and JSON show)."""
+
+    MISS = "miss"  # the hand never went through the opening / the opening never on the limb
+    CAUGHT = "caught"  # on the limb, but stuck short of the required ratio
+    PIERCED = "pierced"  # a cloth edge ran through a limb
+    FOLDED = "folded"  # the opening was on the limb and came off it (folded, fell)
+    OFF_THE_END = "off the end"  # the opening went on past the shoulder
+    BLOCKED = "blocked"  # the rig refused or could not make the commanded motion
+    PLANNING = "IK or planning failure"
+    SIM_DIVERGED = "sim diverged"
+    TIMEOUT = "timeout"
+    OVERRUN = "overrun"  # control ticks kept missing their period
+    HARDWARE_FAULT = "hardware fault"
+    SAFETY_STOP = "safety stop"
+    ERROR = "error"  # any other error the run stopped on
+
+
 SPEED_TOLERANCE = 1.02  # a tick counts as a violation above 102 % of a joint's limit
 
 
-def whole_arm_ratio(feature_points: np.ndarray, polyline: np.ndarray) -> float:
-    """Dressed fraction of the wrist-elbow-shoulder polyline, in [0, 1]."""
-    return dressed_ratio(feature_points, polyline)
+def dressing_verdict(
+    link: LimbLink,
+    ever_linked: bool,
+    pierced: bool,
+    hand_crossed: bool,
+    min_whole_arm_ratio: float,
+    feature: str = "opening",
+) -> tuple[Failure | None, str]:
+    """The failure class of a trial that ran to its end, or None when the limb is dressed.
 
-
-def upper_arm_ratio(feature_points: np.ndarray, polyline: np.ndarray) -> float:
-    """Dressed fraction of the elbow-shoulder segment (the polyline's last two points)."""
-    return dressed_ratio(feature_points, polyline[-2:])
-
-
-def sleeve_on_arm(feature_points: np.ndarray, polyline: np.ndarray) -> float:
-    """Sleeve-on-arm distance [m] from the wrist (Assistive Gym), clamped at >= 0."""
-    return max(limb_progress(feature_points, polyline), 0.0)
-
-
-def loop_winding(loop_points: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    """How many times a closed loop winds around the line through segment a -> b.
-
-    The loop is projected onto the plane perpendicular to the segment and its angle
-    around the line is unwrapped: 1.0 (or -1.0) means the loop goes once around the
-    limb, whatever its shape, so a crumpled armhole still counts as encircling the arm.
+    Args:
+        link: Where the opening sits on the limb at the end.
+        ever_linked: The opening was on the limb at some earlier tick.
+        pierced: A cloth edge ran through a limb at some tick.
+        hand_crossed: The hand went through the opening during alignment (True when the
+            task does not require it).
+        min_whole_arm_ratio: The task's threshold.
+        feature: The opening's name, for the reason.
     """
-    d = b - a
-    d = d / np.linalg.norm(d)
-    e1 = np.cross(d, [1.0, 0.0, 0.0])
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = np.cross(d, [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(d, e1)
-    rel = loop_points - a
-    angles = np.arctan2(rel @ e2, rel @ e1)
-    steps = np.diff(np.append(angles, angles[0]))
-    steps = (steps + np.pi) % (2 * np.pi) - np.pi
-    return float(steps.sum() / (2 * np.pi))
-
-
-def encircles(loop_points: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether the loop winds once around segment a -> b with its centre along the segment."""
-    d = b - a
-    t = float((loop_points.mean(axis=0) - a) @ d / (d @ d))
-    return 0.0 <= t <= 1.0 and abs(loop_winding(loop_points, a, b)) > 0.5
+    if pierced:
+        return Failure.PIERCED, "a cloth edge ran through a limb"
+    if not hand_crossed:
+        return Failure.MISS, f"the hand never crossed the {feature}"
+    if not link.linked:
+        if ever_linked:
+            return Failure.FOLDED, (
+                f"the {feature} no longer goes around the limb (linking number {link.linking}; "
+                "it did earlier)"
+            )
+        return Failure.MISS, f"the {feature} never went around the limb"
+    if link.off_the_end:
+        return Failure.OFF_THE_END, (
+            f"the {feature} sits {link.past_shoulder * 100:.1f} cm past the shoulder "
+            f"(limit {OFF_THE_END * 100:.0f} cm)"
+        )
+    if link.whole_arm_ratio < min_whole_arm_ratio:
+        return Failure.CAUGHT, (
+            f"whole-arm ratio {link.whole_arm_ratio:.2f} < {min_whole_arm_ratio:.2f}"
+        )
+    return None, ""
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,8 @@ from robodress.actions.grip import Grip, Idle, Release
 from robodress.actions.solvers import SolverCache
 from robodress.actions.track import Track
 from robodress.actions.traverse import Drag, Stretch
-from robodress.cloth import feature_crossed, pierced
-from robodress.control import metrics, tasks
+from robodress.cloth import limb_link, pierced
+from robodress.control import end_state, metrics, tasks
 from robodress.control.cloth_feed import twin_cloth_feed
 from robodress.control.controller import Controller, RunResult
 from robodress.control.ticklog import TickLog
@@ -32,8 +32,6 @@ from robodress.model import MujocoKinematics, RigModel, load_rig
 from robodress.planning import ObstacleSpheres
 
 log = logging.getLogger(__name__)
-
-SHOULDER_EXTENSION = 0.08  # [m] the limb polyline's last segment extended for the end test
 
 
 def pose_vector(rig: RigModel, base: np.ndarray, pose: dict[str, float]) -> np.ndarray:
@@ -134,11 +132,15 @@ class TrialMetrics:
     """What one trial measured (the field's metrics; see :mod:`robodress.control.metrics`)."""
 
     success: bool
-    failure: str | None
+    failure: metrics.Failure | None
     reason: str
     whole_arm_ratio: float
     upper_arm_ratio: float
     sleeve_on_arm_m: float
+    #: The opening's loop links the limb's axis at the end (linking number +-1).
+    linked: bool
+    #: Where the limb's axis crosses the opening, past the shoulder [m] (< 0: below it).
+    past_shoulder_m: float | None
     crossed: bool
     pierced: bool
     safety_violations: int
@@ -162,7 +164,14 @@ class TrialMetrics:
 class TrialObserver:
     """Collects per-tick measurements the metrics need (contact forces, stretch, clearance)."""
 
-    def __init__(self, backend, rig: RigModel, kin: MujocoKinematics, world: World) -> None:
+    def __init__(
+        self,
+        backend,
+        rig: RigModel,
+        kin: MujocoKinematics,
+        world: World,
+        success: tasks.SuccessSpec,
+    ) -> None:
         self.backend = backend
         self.rig = rig
         self.kin = kin
@@ -179,6 +188,8 @@ class TrialObserver:
         self.min_command_clearance = np.inf
         self.crossed = False
         self.ever_pierced = False
+        self.success = success
+        self.ever_linked = False
 
     def __call__(self, tick: int, record: dict) -> None:
         contacts = self.backend.cloth_contacts()
@@ -193,6 +204,8 @@ class TrialObserver:
             )
             self.peak_stretch = max(self.peak_stretch, float(np.max(lengths / self.rest)))
             self.min_clearance = min(self.min_clearance, self._clearance(np.asarray(record["q"])))
+            if not self.ever_linked:
+                self.ever_linked = self.link(vertices, np.asarray(record["q"])).linked
         # Every command, not every fifth: a pose the planner or the IK did not certify may
         # last a tick or two (the hardware session's shadow refuses it beyond 2 mm).
         self.min_command_clearance = min(
@@ -202,6 +215,11 @@ class TrialObserver:
             self.crossed = True
         if record.get("info", {}).get("pierced"):
             self.ever_pierced = True
+
+    def link(self, vertices: np.ndarray, q: np.ndarray):  # noqa: ANN201 - a LimbLink
+        """Where the success feature sits on the success limb now."""
+        loop = self.world.garment.feature(self.success.feature).loop
+        return limb_link(vertices[loop], limb_points(self.success.limb, self.kin, q, self.world))
 
     def _clearance(self, q: np.ndarray) -> float:
         c = self.kin.min_sphere_clearance(q)
@@ -218,17 +236,32 @@ class TrialObserver:
         return float(c)
 
 
-def polyline_points(
-    names: list[str], kin: MujocoKinematics, q: np.ndarray, world: World
-) -> np.ndarray:
-    """World points of joint anchors (rig) or body points (scene), in order."""
+def limb_points(names: list[str], kin: MujocoKinematics, q: np.ndarray, world: World) -> np.ndarray:
+    """The limb's polyline: its hand tip, then the named joints or body points, in order.
+
+    The tip is the tip site of the rig's effector that the first joint moves (the
+    effector's own site without one), or the body's ``<prefix>_hand_tip`` for a body
+    point ``<prefix>_<name>``. Shape (len(names) + 1, 3), world [m].
+    """
     pts = []
     for name in names:
         if name in kin.rig.joint_names:
             pts.append(kin.joint_anchor(q, name))
         else:
             pts.append(world.body_point(name))
-    return np.array(pts)
+    return np.array([_hand_tip(names[0], kin, q, world), *pts])
+
+
+def _hand_tip(first: str, kin: MujocoKinematics, q: np.ndarray, world: World) -> np.ndarray:
+    rig = kin.rig
+    if first in rig.joint_names:
+        j = rig.joint_index(first)
+        for name in rig.effectors:
+            eff = rig.effector(name)
+            if j in eff.chain:
+                return kin.site_pose(q, eff.tip_site or name).p_world
+        raise ConfigError(None, "success.limb", f"no effector beyond joint {first!r}")
+    return world.body_point(first.rsplit("_", 1)[0] + "_hand_tip")
 
 
 def final_metrics(
@@ -242,22 +275,7 @@ def final_metrics(
     """The trial's metrics from its end state and its tick log."""
     state = backend.read_state()
     vertices, edges = backend.live_mesh()
-    loop = ctx.world.garment.feature(task.success.feature).loop
-    feature_pts = vertices[loop]
-    poly = polyline_points(task.success.limb, ctx.kin, state.q, ctx.world)
-    whole = metrics.whole_arm_ratio(feature_pts, poly)
-    upper = metrics.upper_arm_ratio(feature_pts, poly)
-    on_arm = metrics.sleeve_on_arm(feature_pts, poly)
-    # The arm passes through the armhole's polygon at the end: some limb segment crosses it.
-    # The last segment runs on past the shoulder joint (into the shoulder's own width),
-    # so a sleeve pulled right up to the shoulder still counts.
-    ext = poly.copy()
-    last = ext[-1] - ext[-2]
-    ext[-1] = ext[-1] + SHOULDER_EXTENSION * last / np.linalg.norm(last)
-    through = any(
-        feature_crossed(feature_pts, a, b) or metrics.encircles(feature_pts, a, b)
-        for a, b in zip(ext[:-1], ext[1:])
-    )
+    link = observer.link(vertices, state.q)
     capsules = [(p0, p1, r) for _, p0, p1, r in backend.capsules_world()]
     pierced_now = pierced(vertices, edges, capsules)
     was_pierced = observer.ever_pierced or pierced_now
@@ -265,24 +283,25 @@ def final_metrics(
     q_meas = np.array([r["q"] for r in ticks]) if ticks else np.zeros((0, ctx.rig.nq))
     speeds = metrics.speed_report(q_meas, backend.limits.v_max, backend.control_dt)
     failure, reason = run.failure, run.reason
-    aligned = observer.crossed or not any(a.type == "align" for a in task.actions)
+    hand_crossed = observer.crossed or not any(a.type == "align" for a in task.actions)
     if failure is None:
-        if was_pierced:
-            failure, reason = "pierced", "a cloth edge ran through a limb"
-        elif task.success.require_crossing and not aligned:
-            failure, reason = "miss", "the hand never crossed the feature"
-        elif whole < task.success.min_whole_arm_ratio:
-            failure = "caught"
-            reason = f"whole-arm ratio {whole:.2f} < {task.success.min_whole_arm_ratio:.2f}"
-        elif task.success.require_crossing and not through:
-            failure, reason = "caught", "the arm does not pass through the feature at the end"
+        failure, reason = metrics.dressing_verdict(
+            link,
+            observer.ever_linked or link.linked,
+            was_pierced,
+            hand_crossed or not task.success.require_crossing,
+            task.success.min_whole_arm_ratio,
+            task.success.feature,
+        )
     return TrialMetrics(
         success=failure is None,
         failure=failure,
         reason=reason,
-        whole_arm_ratio=whole,
-        upper_arm_ratio=upper,
-        sleeve_on_arm_m=on_arm,
+        whole_arm_ratio=link.whole_arm_ratio,
+        upper_arm_ratio=link.upper_arm_ratio,
+        sleeve_on_arm_m=link.position if link.position is not None else 0.0,
+        linked=link.linked,
+        past_shoulder_m=link.past_shoulder if link.linked else None,
         crossed=observer.crossed,
         pierced=was_pierced,
         safety_violations=speeds.violations,
@@ -399,6 +418,7 @@ def run_trial(
     on_tick: Callable[[int, dict], None] | None = None,
     rig: RigModel | None = None,
     on_frame: Callable | None = None,
+    state_path: Path | None = None,
 ) -> tuple[TrialMetrics, TickLog]:
     """Run one trial of ``task`` in the twin and measure it.
 
@@ -406,7 +426,8 @@ def run_trial(
     depth camera and the perception layer's estimate (see
     :mod:`robodress.control.cloth_feed`); ``on_frame(frame, estimate, backend)`` is then
     called with every camera frame (the twin too, for comparisons with the truth). The
-    metrics always use the simulator's ground truth.
+    metrics always use the simulator's ground truth. With ``state_path`` the end state is
+    written there (see :mod:`robodress.control.end_state`).
     """
     from robodress.hal.sim import SimBackend, build_scene  # noqa: PLC0415
 
@@ -447,7 +468,7 @@ def run_trial(
                     task.camera, backend, kin, world.body_capsules, rng, on_frame, nominal
                 )
             ctx = ActionContext(backend, rig, kin, world, rng, cloth=feed)
-            observer = TrialObserver(backend, rig, kin, world)
+            observer = TrialObserver(backend, rig, kin, world, task.success)
 
             def hook(tick: int, record: dict) -> None:
                 if feed is not None:
@@ -466,6 +487,11 @@ def run_trial(
 
             run = Controller(ctx, ticklog, realtime=realtime, on_tick=hook).run(actions)
             result = final_metrics(task, run, observer, ticklog, backend, ctx)
+            if state_path is not None:
+                vertices, _ = backend.live_mesh()
+                limb = limb_points(task.success.limb, kin, backend.read_state().q, world)
+                caps = [(p0, p1, r) for _, p0, p1, r in backend.capsules_world()]
+                end_state.capture(vertices, world.garment, limb, caps).save(state_path)
             if feed is not None:
                 result.camera = feed.stats.to_json()
     finally:

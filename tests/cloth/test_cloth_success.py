@@ -3,9 +3,7 @@ import pytest
 
 from robodress.cloth import make_sleeve
 from robodress.cloth.success import (
-    dressed_ratio,
     feature_crossed,
-    limb_progress,
     pierced,
     piercing_edges,
     segment_distance,
@@ -64,21 +62,6 @@ def test_crossing_on_a_sleeve_armhole():
     assert feature_crossed(arm, [0.0, 0.0, 0.15], [0.01, 0.0, -0.03])
     assert not feature_crossed(arm, [0.0, 0.0, 0.15], [0.0, 0.0, 0.03])
     assert not feature_crossed(arm, [0.1, 0.0, 0.15], [0.09, 0.0, -0.03])
-
-
-ARM = np.array([[0.0, 0.0, 0.0], [0.25, 0.0, 0.0], [0.25, 0.3, 0.0]])  # wrist, elbow, shoulder
-
-
-def test_limb_progress_and_dressed_ratio():
-    assert limb_progress(circle(center=(0.1, 0.0, 0.0)), ARM) == pytest.approx(0.1)
-    assert limb_progress(circle(center=(0.26, 0.1, 0.01)), ARM) == pytest.approx(0.35)
-    assert limb_progress(circle(center=(-0.05, 0.01, 0.0)), ARM) == pytest.approx(-0.05)
-    assert limb_progress(circle(center=(0.25, 0.4, 0.0)), ARM) == pytest.approx(0.65)
-    assert dressed_ratio(circle(center=(-0.05, 0.0, 0.0)), ARM) == 0.0
-    assert dressed_ratio(circle(center=(0.1, 0.0, 0.0)), ARM) == pytest.approx(0.1 / 0.55)
-    assert dressed_ratio(circle(center=(0.25, 0.4, 0.0)), ARM) == 1.0
-    upper = ARM[1:]
-    assert dressed_ratio(circle(center=(0.25, 0.15, 0.0)), upper) == pytest.approx(0.5)
 
 
 def test_segment_distance_matches_sampling():

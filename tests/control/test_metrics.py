@@ -1,42 +1,20 @@
-"""Dressing metrics on hand-made geometry."""
+"""Dressing metrics: the failure classes and measured speeds."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from robodress.control import metrics
+from robodress.control.metrics import Failure
 
 
-def ring(center, radius=0.06, n=24, axis=2, wobble=0.0):
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    pts = np.zeros((n, 3))
-    others = [i for i in range(3) if i != axis]
-    pts[:, others[0]] = radius * np.cos(t)
-    pts[:, others[1]] = radius * np.sin(t)
-    pts[:, axis] = wobble * np.sin(3 * t)
-    return pts + np.asarray(center)
-
-
-POLY = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.22], [0.0, 0.0, 0.47]])  # wrist, elbow, shoulder
-
-
-def test_ratios_along_the_arm():
-    assert metrics.whole_arm_ratio(ring([0, 0, 0.47]), POLY) == 1.0
-    assert abs(metrics.whole_arm_ratio(ring([0, 0, 0.235]), POLY) - 0.5) < 1e-9
-    assert metrics.whole_arm_ratio(ring([0, 0, -0.1]), POLY) == 0.0
-    assert abs(metrics.upper_arm_ratio(ring([0, 0, 0.345]), POLY) - 0.5) < 1e-9
-    assert abs(metrics.sleeve_on_arm(ring([0, 0, 0.3]), POLY) - 0.3) < 1e-9
-
-
-def test_a_crumpled_ring_around_the_arm_encircles_it():
-    a, b = POLY[1], POLY[2]
-    crumpled = ring([0.01, 0.0, 0.3], wobble=0.04)
-    assert abs(metrics.loop_winding(crumpled, a, b)) > 0.99
-    assert metrics.encircles(crumpled, a, b)
-    beside = ring([0.2, 0.0, 0.3])  # the same ring next to the arm
-    assert abs(metrics.loop_winding(beside, a, b)) < 0.01
-    assert not metrics.encircles(beside, a, b)
-    assert not metrics.encircles(ring([0, 0, 0.6]), a, b)  # around the line, past the segment
+def test_failure_classes_are_strings_with_the_documented_values():
+    assert Failure.OFF_THE_END == "off the end"
+    assert f"{Failure.PLANNING}" == "IK or planning failure"
+    assert {f.value for f in Failure} >= {
+        "miss", "caught", "pierced", "folded", "off the end", "blocked", "timeout",
+        "overrun", "hardware fault", "safety stop", "error", "sim diverged",
+    }  # fmt: skip
 
 
 def test_speed_report_counts_ticks_over_102_percent():

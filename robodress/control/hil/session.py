@@ -375,7 +375,7 @@ def _run_lockstep(
     twin.connect()
     try:
         backend.attach_twin(twin)
-        observer = TrialObserver(twin, ctx.rig, ctx.kin, ctx.world)
+        observer = TrialObserver(twin, ctx.rig, ctx.kin, ctx.world, task.success)
         ticklog.offset = recorder.offset = first.ticks
 
         gaps: list[float] = []
