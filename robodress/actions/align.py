@@ -18,6 +18,7 @@ import numpy as np
 from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepResult
 from robodress.actions.solvers import SolverCache
 from robodress.cloth import feature_crossed, pierced
+from robodress.failures import Failure
 from robodress.hal.base import JointState
 from robodress.ik import IKRequest, IKTerms, NoSafePoseError
 from robodress.perception.estimator import StaleEstimateError
@@ -95,13 +96,13 @@ class Align(ActionPrimitive):
             # No fresh view of the cloth: hold still until one comes, within the budget.
             self.stale_ticks += 1
             if self.elapsed(state) >= self.timeout:
-                return StepResult(None, Status.FAILED, "miss", f"cloth estimate stale: {exc}")
+                return StepResult(None, Status.FAILED, Failure.MISS, f"cloth estimate stale: {exc}")
             return StepResult(None, info={"stale": str(exc)}, stop=True)
         if obs is None:
             return StepResult(
                 None,
                 Status.FAILED,
-                "miss",
+                Failure.MISS,
                 "alignment needs a cloth observation; the backend has none",
             )
         eye = ctx.kin.site_pose(state.q, self.effector)
@@ -126,7 +127,8 @@ class Align(ActionPrimitive):
             # seed 12: 2.1 mm into the other arm's spheres over the next five ticks).
             return StepResult(None, Status.DONE, info=info, stop=True)
         if self.elapsed(state) >= self.timeout:
-            failure = "pierced" if through else ("caught" if self.crossed else "miss")
+            failure = Failure.CAUGHT if self.crossed else Failure.MISS
+            failure = Failure.PIERCED if through else failure
             reason = f"not aligned after {self.timeout:g} s"
             return StepResult(None, Status.FAILED, failure, reason, info)
         if pick is None:

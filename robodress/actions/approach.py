@@ -18,6 +18,7 @@ from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepR
 from robodress.actions.follow import TrajectoryFollower, plan_through
 from robodress.actions.solvers import SolverCache
 from robodress.errors import IKError
+from robodress.failures import Failure
 from robodress.hal.base import JointState
 from robodress.ik import IKRequest, IKTerms
 
@@ -102,7 +103,7 @@ class Approach(ActionPrimitive):
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         if self._follower is None:
-            return StepResult(None, Status.FAILED, "IK or planning failure", "not planned")
+            return StepResult(None, Status.FAILED, Failure.PLANNING, "not planned")
         out = self._follower.step(ctx, state)
         out.info.update(approach_goal=self.goal, opening_normal=self.normal)
         return out

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from robodress.failures import Failure
 from robodress.hal.base import Backend, ClothObservation, JointState
 from robodress.model import MujocoKinematics, RigModel
 
@@ -35,7 +36,7 @@ class StepResult:
     Attributes:
         q_target: Joint target for the whole rig [rad], shape (nq,), or None to hold.
         status: RUNNING, DONE or FAILED.
-        failure: The failure class when FAILED (see :mod:`robodress.control.metrics`).
+        failure: The failure class when FAILED.
         reason: Human-readable reason for a failure.
         info: Numbers for the tick log (JSON-serialisable).
         stop: Bring the commanded velocity to zero now (hold where the last command is),
@@ -45,7 +46,7 @@ class StepResult:
 
     q_target: np.ndarray | None
     status: Status = Status.RUNNING
-    failure: str | None = None
+    failure: Failure | None = None
     reason: str = ""
     info: dict[str, Any] = field(default_factory=dict)
     stop: bool = False

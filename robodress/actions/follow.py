@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from robodress.actions.base import ActionContext, Status, StepResult
+from robodress.failures import Failure
 from robodress.hal.base import JointState
 from robodress.planning import JointPath, PlannerSettings, make_chord_check, plan_path
 from robodress.planning.timing import ChordCheck, Trajectory, time_parameterize
@@ -121,7 +122,7 @@ class TrajectoryFollower:
             if np.max(np.abs(last[w] - traj.q[sent, w]), initial=0.0) > OFF_TRAJECTORY:
                 if self.retimes_in_a_row * ctx.dt >= REFUSED_SECONDS:
                     reason = f"the rig refused or changed its commands for {REFUSED_SECONDS:g} s"
-                    return StepResult(None, Status.FAILED, "blocked", reason, stop=True)
+                    return StepResult(None, Status.FAILED, Failure.BLOCKED, reason, stop=True)
                 return self._retime(ctx, last, sent)
             self.retimes_in_a_row = 0
         k = min(self.k, len(traj.q) - 1)

@@ -23,6 +23,7 @@ from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepR
 from robodress.actions.follow import PLANNER_SETTINGS, TrajectoryFollower, plan_through
 from robodress.actions.solvers import SolverCache
 from robodress.errors import IKError, UnknownNameError
+from robodress.failures import Failure
 from robodress.hal.base import JointState
 from robodress.ik import IKRequest, IKResult, IKSolver, IKTerms
 
@@ -139,9 +140,9 @@ class _PlannedTraversal(ActionPrimitive):
 
     def step(self, ctx: ActionContext, state: JointState) -> StepResult:
         if self._follower is None:
-            return StepResult(None, Status.FAILED, "IK or planning failure", "not planned")
+            return StepResult(None, Status.FAILED, Failure.PLANNING, "not planned")
         if self.elapsed(state) > self.max_seconds:
-            return StepResult(None, Status.FAILED, "timeout", f"over {self.max_seconds:g} s")
+            return StepResult(None, Status.FAILED, Failure.TIMEOUT, f"over {self.max_seconds:g} s")
         return self._follower.step(ctx, state)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from robodress.actions.base import ActionContext, ActionPrimitive, Status
 from robodress.control.ticklog import TickLog
 from robodress.errors import RobodressError
+from robodress.failures import Failure, failure_of
 from robodress.safety import lagging_joints
 
 log = logging.getLogger(__name__)
@@ -40,7 +41,7 @@ class ActionOutcome:
     status: str
     t_start: float
     t_end: float
-    failure: str | None = None
+    failure: Failure | None = None
     reason: str = ""
 
 
@@ -50,7 +51,7 @@ class RunResult:
 
     completed: bool
     outcomes: list[ActionOutcome] = field(default_factory=list)
-    failure: str | None = None
+    failure: Failure | None = None
     reason: str = ""
     ticks: int = 0
     sim_seconds: float = 0.0
@@ -157,7 +158,8 @@ class Controller:
                             slowed = True
                             log.warning("%d overruns in a row: speeds halved", self.max_overruns)
                         if consecutive_overruns >= 2 * self.max_overruns:
-                            raise _Stop("overrun", f"{consecutive_overruns} consecutive overruns")
+                            why = f"{consecutive_overruns} consecutive overruns"
+                            raise _Stop(Failure.OVERRUN, why)
                     else:
                         consecutive_overruns = 0
                     if step.status is Status.DONE:
@@ -166,7 +168,7 @@ class Controller:
                     if step.status is Status.FAILED:
                         outcome.status = "failed"
                         outcome.failure, outcome.reason = step.failure, step.reason
-                        raise _Stop(step.failure or "failed", step.reason)
+                        raise _Stop(step.failure or Failure.ERROR, step.reason)
                     elapsed = state.stamp - t0
                     if max_seconds is not None and elapsed >= max_seconds:
                         outcome.status = "stopped"
@@ -182,7 +184,7 @@ class Controller:
                 backend.filter.reset(stop.hold_measured)  # stop pushing: hold where it is
             backend.safe_stop()
         except RobodressError as exc:
-            result.failure, result.reason = _failure_class(exc), str(exc)
+            result.failure, result.reason = failure_of(exc), str(exc)
             if result.outcomes:
                 result.outcomes[-1].status = "failed"
                 result.outcomes[-1].failure = result.failure
@@ -211,8 +213,8 @@ class Controller:
             f"(stall bound {self.stall_lag:g} rad; blocked: "
             f"{', '.join(names[i] for i in blocked)}): the arm is blocked, held where it is"
         )
-        outcome.status, outcome.failure, outcome.reason = "failed", "blocked", reason
-        raise _Stop("blocked", reason, hold_measured=q)
+        outcome.status, outcome.failure, outcome.reason = "failed", Failure.BLOCKED, reason
+        raise _Stop(Failure.BLOCKED, reason, hold_measured=q)
 
     def _finish(self, result: RunResult, tick: int, t0: float, wall0: float) -> RunResult:
         result.ticks = tick
@@ -224,22 +226,10 @@ class Controller:
 
 
 class _Stop(Exception):
-    def __init__(self, failure: str, reason: str, hold_measured: np.ndarray | None = None) -> None:
+    def __init__(
+        self, failure: Failure, reason: str, hold_measured: np.ndarray | None = None
+    ) -> None:
         super().__init__(reason)
         self.failure = failure
         self.reason = reason
         self.hold_measured = hold_measured
-
-
-def _failure_class(exc: RobodressError) -> str:
-    from robodress.errors import HardwareError, IKError, PlanningError, SafetyError, SimulationError
-
-    if isinstance(exc, SimulationError):
-        return "sim diverged"
-    if isinstance(exc, (IKError, PlanningError)):
-        return "IK or planning failure"
-    if isinstance(exc, HardwareError):
-        return "hardware fault"
-    if isinstance(exc, SafetyError):
-        return "safety stop"
-    return "error"

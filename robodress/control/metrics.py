@@ -8,38 +8,19 @@
 - ``upper_arm_ratio``: the same from the elbow, over elbow to shoulder.
 - ``sleeve_on_arm_m``: the arc length itself [m] (Assistive Gym's dressing reward;
   success there at >= 0.4 m on an adult arm).
-- Failure classes: :class:`Failure`, one list for the controller, the metrics, the
-  evaluation and the docs (Kapusta et al.'s miss / caught, plus ours).
+- Failure classes: :class:`~robodress.failures.Failure`, one list for the actions, the
+  controller, the metrics, the evaluation and the docs.
 - Safety: measured joint speed over the limit, from consecutive measured positions.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import StrEnum
 
 import numpy as np
 
 from robodress.cloth.limb_link import OFF_THE_END, LimbLink
-
-
-class Failure(StrEnum):
-    """Why a trial or a run did not dress the limb (the value is what logs and JSON show)."""
-
-    MISS = "miss"  # the hand never went through the opening / the opening never on the limb
-    CAUGHT = "caught"  # on the limb, but stuck short of the required ratio
-    PIERCED = "pierced"  # a cloth edge ran through a limb
-    FOLDED = "folded"  # the opening was on the limb and came off it (folded, fell)
-    OFF_THE_END = "off the end"  # the opening went on past the shoulder
-    BLOCKED = "blocked"  # the rig refused or could not make the commanded motion
-    PLANNING = "IK or planning failure"
-    SIM_DIVERGED = "sim diverged"
-    TIMEOUT = "timeout"
-    OVERRUN = "overrun"  # control ticks kept missing their period
-    HARDWARE_FAULT = "hardware fault"
-    SAFETY_STOP = "safety stop"
-    ERROR = "error"  # any other error the run stopped on
-
+from robodress.failures import Failure
 
 SPEED_TOLERANCE = 1.02  # a tick counts as a violation above 102 % of a joint's limit
 

@@ -50,6 +50,7 @@ from robodress.control.session import (
     world_from_scene,
 )
 from robodress.errors import ConfigError, RobodressError
+from robodress.failures import failure_of
 from robodress.hal.dynamixel.bus import DynamixelBus
 from robodress.hal.dynamixel.config import load_hw_config
 from robodress.model import MujocoKinematics, load_rig
@@ -258,7 +259,7 @@ def run_session(
             code = EXIT_INTERRUPTED
             summary["reason"] = "interrupted (Ctrl-C twice)"
         except RobodressError as exc:
-            summary.update(failure=type(exc).__name__, reason=str(exc))
+            summary.update(failure=failure_of(exc), reason=str(exc))
             log.error("session: %s", exc)
         finally:
             recorder.close()
