@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from robodress.cloth import feature_crossed, limb_link, limb_radii, make_sleeve
 from robodress.cloth.limb_link import FAR_EXTENSION, OFF_THE_END, extended_axis
+from robodress.control.end_state import EndState
 from robodress.control.metrics import Failure, dressing_verdict
 from robodress.hal.sim.mannequin import Mannequin
 
 # The sleeve's armhole is at z = 0 and its body runs down -z; this turns -z onto +y,
 # the default mannequin's shoulder-to-wrist direction.
+DATA = Path(__file__).parents[1] / "data"  # end states saved by dressing_eval --save-states
 SLEEVE_TO_ARM = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
@@ -137,3 +141,31 @@ def test_the_axis_runs_on_two_metres_and_radii_come_from_the_capsules():
     assert np.linalg.norm(axis[-1] - limb[-1]) == pytest.approx(FAR_EXTENSION)
     caps = [(c.p0, c.p1, c.radius) for c in m.capsules()]
     np.testing.assert_allclose(limb_radii(limb, caps), [m.r_hand, m.r_fore, m.r_upper])
+
+
+def test_a_saved_twin_end_state_is_dressed():
+    # benchmarks/dressing_eval.py --task sleeve --seed 0 --save-states: the rig's right
+    # arm through the 513-vertex sleeve, whole-arm ratio 0.970 in its summary.json
+    state = EndState.load(DATA / "sleeve_seed0_final.npz")
+    rim = state.cloth_vertices[state.loops["armhole"]]
+    link = limb_link(rim, state.limb)
+    assert link.linked and len(link.crossings) == 1
+    assert link.whole_arm_ratio == pytest.approx(0.96995, abs=1e-4)
+    assert -0.05 < link.past_shoulder < 0.0
+    # the cuff is on the forearm, the target ring inside the sleeve between them
+    cuff = limb_link(state.cloth_vertices[state.loops["cuff"]], state.limb)
+    ring = limb_link(state.cloth_vertices[state.loops["armhole_target"]], state.limb)
+    assert cuff.linked and ring.linked and cuff.position < ring.position < link.position
+
+
+def test_a_rim_dragged_past_the_shoulder_in_the_twin_is_folded():
+    # The sleeve task with its drag planned 15 cm past the shoulder (528 vertices, seed 0):
+    # the rim came off the end of the arm and lies crumpled by the shoulder, 12.6 cm from
+    # it. The old centroid ratio called it 0.988 of the arm (a pass where no crossing is
+    # required, as in `assist`); it goes around nothing.
+    state = EndState.load(DATA / "sleeve_dragged_15cm_past_shoulder_final.npz")
+    rim = state.cloth_vertices[state.loops["armhole"]]
+    link = limb_link(rim, state.limb)
+    assert link.linking == 0 and link.whole_arm_ratio == 0.0
+    assert dressing_verdict(link, True, False, True, 0.8)[0] is Failure.FOLDED
+    assert np.linalg.norm(rim.mean(axis=0) - state.limb[-1]) > 0.1
