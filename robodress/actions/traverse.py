@@ -10,7 +10,10 @@ whole path, and follow it.
   E_stretch term lining the limb's bodies up with that direction. On a fixed torso
   the anchor is held by construction: only the stretching limb's joints move.
 - **Drag**: one effector drags the garment along a limb, through path nodes just
-  off the surface of the limb's joints (wrist, elbow, shoulder).
+  off the surface of the limb's joints (wrist, elbow, shoulder). With ``offset_from``
+  it watches that opening on the limb and stops once the opening is at the shoulder
+  (``stop_short`` below it): the plan's end is only where the clamp would be, and a rim
+  that runs on past the shoulder falls off the end of the arm.
 """
 
 from __future__ import annotations
@@ -22,10 +25,12 @@ import numpy as np
 from robodress.actions.base import ActionContext, ActionPrimitive, Status, StepResult
 from robodress.actions.follow import PLANNER_SETTINGS, TrajectoryFollower, plan_through
 from robodress.actions.solvers import SolverCache
+from robodress.cloth import limb_link
 from robodress.errors import IKError, UnknownNameError
 from robodress.failures import Failure
 from robodress.hal.base import JointState
 from robodress.ik import IKRequest, IKResult, IKSolver, IKTerms
+from robodress.perception.estimator import StaleEstimateError
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +42,9 @@ PLANNER_SLACK = -PLANNER_SETTINGS.margin  # contact the planner accepts as a sta
 KEYFRAME_MARGIN = 0.005  # [m] keyframes keep this far from static body parts
 # [deg] turns of a drag's offset about the limb tried for a target out of reach
 TURN_ANGLES = tuple(range(-90, 91, 15))
+# [m] the hand, for the drag's watch on the opening: the limb's axis runs on along the
+# forearm past the wrist (the path nodes do not name a hand tip)
+HAND_LENGTH = 0.09
 
 
 def straight_targets(start: np.ndarray, goal: np.ndarray, spacing: float) -> list[np.ndarray]:
@@ -201,24 +209,78 @@ class Drag(_PlannedTraversal):
         self.offset = np.asarray(offset, dtype=float)
         self.offset_from = offset_from
 
-    def path_nodes(self, ctx: ActionContext, q: np.ndarray, offset: np.ndarray) -> list[np.ndarray]:
-        """World points of the named joints (rig) or body points (scene), plus the offset."""
-        nodes = []
+    def limb_points(self, ctx: ActionContext, q: np.ndarray) -> list[np.ndarray]:
+        """World points of the named joints (rig) or body points (scene)."""
+        points = []
         for name in self.along:
             if name in ctx.rig.joint_names:
-                point = ctx.kin.joint_anchor(q, name)
+                points.append(ctx.kin.joint_anchor(q, name))
             elif name in ctx.world.body_points:
-                point = ctx.world.body_point(name)
+                points.append(ctx.world.body_point(name))
             else:
                 names = [*ctx.rig.joint_names, *ctx.world.body_points]
                 raise UnknownNameError("drag path node", name, names)
-            nodes.append(point + offset)
+        return points
+
+    def path_nodes(self, ctx: ActionContext, q: np.ndarray, offset: np.ndarray) -> list[np.ndarray]:
+        """World points of the named joints or body points, plus the offset."""
+        nodes = [point + offset for point in self.limb_points(ctx, q)]
         if self.stop_short > 0 and len(nodes) >= 2:
             # End short of the last joint (a sleeve pulled over the shoulder joint slips off
             # the arm's axis): back along the last segment.
             last = nodes[-1] - nodes[-2]
             nodes[-1] = nodes[-1] - self.stop_short * last / np.linalg.norm(last)
         return nodes
+
+    def step(self, ctx: ActionContext, state: JointState) -> StepResult:
+        result = super().step(ctx, state)
+        if result.status is not Status.RUNNING or self.offset_from is None:
+            return result
+        measured = self.opening_short_of_shoulder(ctx, state.q)
+        held = self.held_short_of_shoulder(ctx, state.q)
+        result.info["held_below_shoulder"] = round(held, 4)
+        if measured is not None:
+            result.info["opening_below_shoulder"] = round(measured, 4)
+        if min(held, np.inf if measured is None else measured) <= self.stop_short:
+            # The opening is (or, once the cloth has caught up with the clamp, will be) at
+            # the shoulder: stop here, not where the plan ends.
+            return StepResult(None, Status.DONE, info=result.info, stop=True)
+        return result
+
+    def held_short_of_shoulder(self, ctx: ActionContext, q: np.ndarray) -> float:
+        """How far below the shoulder the opening will be when it catches up [m].
+
+        The opening trails the moving effector; at rest it sits the plan's offset from it
+        again. This is the effector's point less that offset, along the limb.
+        """
+        p = ctx.kin.site_pose(ctx.last_command(), self.effector).p_world - self.applied_offset
+        points = np.array(self.limb_points(ctx, q))
+        seg = np.diff(points, axis=0)
+        length = np.linalg.norm(seg, axis=1)
+        t = np.einsum("ij,ij->i", p - points[:-1], seg) / np.maximum(length, 1e-9) ** 2
+        t[:-1] = np.clip(t[:-1], 0.0, 1.0)
+        t[-1] = max(t[-1], 0.0)  # the last segment runs on past the shoulder
+        closest = points[:-1] + t[:, None] * seg
+        k = int(np.argmin(np.linalg.norm(closest - p, axis=1)))
+        return float(length.sum() - length[:k].sum() - t[k] * length[k])
+
+    def opening_short_of_shoulder(self, ctx: ActionContext, q: np.ndarray) -> float | None:
+        """How far below the shoulder the held opening crosses the limb's axis [m].
+
+        None when there is no fresh cloth view or the opening is not around the limb.
+        """
+        try:
+            obs = ctx.cloth_observation()
+        except StaleEstimateError:
+            return None
+        if obs is None or len(self.along) < 2:
+            return None
+        points = self.limb_points(ctx, q)
+        forearm = points[0] - points[1]
+        tip = points[0] + HAND_LENGTH * forearm / max(np.linalg.norm(forearm), 1e-9)
+        loop = ctx.world.garment.feature(self.offset_from).loop
+        link = limb_link(obs.vertices[loop], [tip, *points])
+        return -link.past_shoulder if link.linked else None
 
     def plan(self, ctx: ActionContext, state: JointState) -> list[np.ndarray]:
         q = ctx.last_command()
