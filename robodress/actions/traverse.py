@@ -241,7 +241,9 @@ class Drag(_PlannedTraversal):
         result.info["held_below_shoulder"] = round(held, 4)
         if measured is not None:
             result.info["opening_below_shoulder"] = round(measured, 4)
-        if min(held, np.inf if measured is None else measured) <= self.stop_short:
+        settling = "settle_lag" in result.info  # the plan has ended: let the cloth catch up
+        at_shoulder = measured is not None and measured <= self.stop_short
+        if at_shoulder or (held <= self.stop_short and not settling):
             # The opening is (or, once the cloth has caught up with the clamp, will be) at
             # the shoulder: stop here, not where the plan ends.
             return StepResult(None, Status.DONE, info=result.info, stop=True)

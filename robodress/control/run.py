@@ -14,8 +14,12 @@ from typing import Any
 
 from tqdm import tqdm
 
+from robodress.cloth.limb_link import OFF_THE_END
+from robodress.cloth.success import PIERCE_DEPTH
 from robodress.control import runfolder, tasks
-from robodress.control.report import plot_run
+from robodress.control.hil.shadow import SHADOW_TOLERANCE
+from robodress.control.metrics import SPEED_TOLERANCE
+from robodress.control.report import joint_panels, plot_run
 from robodress.control.session import TrialVariation, run_trial
 
 log = logging.getLogger(__name__)
@@ -25,6 +29,8 @@ VERDICT_KEYS = (
     "whole_arm_ratio",
     "upper_arm_ratio",
     "failure",
+    "reason",
+    "linked",
     "sim_seconds",
     "wall_seconds",
 )
@@ -129,6 +135,7 @@ def run_in_twin(
         m["actions"],
         run_dir / "plot.png",
         title=f"{task.name}: " + ("dressed" if m["success"] else f"failed ({m['failure']})"),
+        panels=joint_panels(rig),
     )
     summary = {
         "task": task.name,
@@ -150,20 +157,54 @@ def run_in_twin(
     return verdict
 
 
-def _print_verdict(task: tasks.Task, m: dict[str, Any], run_dir: Path, video: Path | None) -> None:
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "no"
+
+
+def verdict_lines(task: tasks.Task, m: dict[str, Any]) -> list[str]:
+    """The verdict a person reads: each figure with its unit and, where one exists, its bar."""
+    feature, need = task.success.feature, task.success.min_whole_arm_ratio
     word = "DRESSED" if m["success"] else f"NOT DRESSED ({m['failure']}: {m['reason']})"
+    if m["linked"]:
+        where = m["past_shoulder_m"]
+        side = "past" if where > 0 else "below"
+        on = (
+            f"yes, once around it; it crosses the arm's axis {abs(where) * 100:.1f} cm {side} "
+            f"the shoulder (off the end beyond {OFF_THE_END * 100:.0f} cm past)"
+        )
+    else:
+        on = "no (its loop does not go around the arm's axis)"
     lines = [
         f"verdict: {word}",
-        f"  whole-arm ratio {m['whole_arm_ratio']:.2f}   upper-arm ratio {m['upper_arm_ratio']:.2f}"
-        f"   sleeve on arm {m['sleeve_on_arm_m']:.2f} m",
-        f"  crossed the {task.success.feature}: {m['crossed']}   pierced: {m['pierced']}",
-        f"  safety: {m['safety_violations']} speed violations "
-        f"(max {m['max_speed_ratio']:.2f} of the limit), {m['safety_clips']} clipped ticks, "
-        f"min clearance {m['min_clearance_m'] * 1e3:.1f} mm "
-        f"(commanded {m['min_command_clearance_m'] * 1e3:.1f} mm)",
+        f"  {feature} around the arm: {on}",
+        f"  whole-arm ratio {m['whole_arm_ratio']:.2f} (needs >= {need:.2f})   upper-arm ratio "
+        f"{m['upper_arm_ratio']:.2f}   sleeve on arm {m['sleeve_on_arm_m']:.2f} m from the wrist",
+    ]
+    aligns = any(a.type == "align" for a in task.actions)
+    if aligns and task.success.require_crossing:
+        lines.append(
+            f"  hand through the {feature} during alignment: {_yes(m['crossed'])} (required)"
+        )
+    lines += [
+        f"  pierced: {_yes(m['pierced'])} (a cloth edge running {PIERCE_DEPTH * 100:.0f} cm or "
+        "more inside a limb)",
+        f"  safety: {m['safety_violations']} speed violations (ticks above "
+        f"{SPEED_TOLERANCE:.2f} of a limit; max {m['max_speed_ratio']:.2f} of the limit), "
+        f"{m['safety_clips']} clipped ticks",
+        f"  clearance (robot to robot and to the body; < 0 is overlap): min "
+        f"{m['min_clearance_m'] * 1e3:.3f} mm measured, {m['min_command_clearance_m'] * 1e3:.3f} "
+        f"mm commanded (a hardware session refuses {SHADOW_TOLERANCE * 1e3:g} mm of overlap)",
         f"  cloth: peak contact force {m['peak_contact_force_n']:.2f} N "
-        f"({m['seconds_above_2n']:.2f} s above 2 N), peak stretch {m['peak_stretch_ratio']:.2f}",
-        f"  time: {m['sim_seconds']:.1f} s simulated in {m['wall_seconds']:.1f} s",
+        f"({m['seconds_above_2n']:.2f} s above 2 N), peak edge stretch "
+        f"{m['peak_stretch_ratio']:.2f} x its rest length",
+        f"  time: {m['sim_seconds']:.1f} s simulated in {m['wall_seconds']:.1f} s of wall time",
+    ]
+    return lines
+
+
+def _print_verdict(task: tasks.Task, m: dict[str, Any], run_dir: Path, video: Path | None) -> None:
+    lines = [
+        *verdict_lines(task, m),
         *(
             [
                 f"  camera: {cam['frames']} frames ({cam['rejected']} rejected), "

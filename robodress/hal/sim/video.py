@@ -8,6 +8,7 @@ goes on.
 
 from __future__ import annotations
 
+import copy
 import logging
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,22 @@ log = logging.getLogger(__name__)
 #: The default view: from the front right, on the rig's workspace ([m], [deg]).
 VIEW_LOOKAT = (0.3, -0.05, 1.0)
 VIEW_DISTANCE, VIEW_AZIMUTH, VIEW_ELEVATION = 1.5, 200.0, -18.0
+#: The rig's limb capsules in the video: translucent grey over its dark servos, so the
+#: cloth (blue) and the body (skin) stand apart from the robot.
+ROBOT_RGBA = (0.62, 0.63, 0.66, 0.35)
+LIMB_CAPSULE_GROUP = 1  # the ``collision`` class: the rig's capsules and the body's parts
+
+
+def video_model(model: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of ``model`` to render the video with: the rig's capsules in grey.
+
+    Only the video's copy changes; the twin's cameras see the scene's own colours.
+    """
+    m = copy.copy(model)
+    robot = (m.geom_group == LIMB_CAPSULE_GROUP) & (m.geom_bodyid != 0)  # body parts: world
+    m.geom_rgba[robot] = ROBOT_RGBA
+    m.geom_matid[robot] = -1
+    return m
 
 
 def workspace_camera(
@@ -84,7 +101,7 @@ class VideoRecorder:
 
     def _open(self, model: mujoco.MjModel) -> OffscreenRenderer | None:
         try:
-            self._renderer = OffscreenRenderer(model, self.width, self.height)
+            self._renderer = OffscreenRenderer(video_model(model), self.width, self.height)
         except DependencyError as exc:
             if self.strict:
                 raise
@@ -114,7 +131,7 @@ def snapshot(
     model: mujoco.MjModel, data: mujoco.MjData, width: int = 640, height: int = 480
 ) -> np.ndarray:
     """One colour image of the workspace, shape (h, w, 3) uint8 (needs GL)."""
-    r = OffscreenRenderer(model, width, height)
+    r = OffscreenRenderer(video_model(model), width, height)
     try:
         return r.rgb(data, workspace_camera())
     finally:
