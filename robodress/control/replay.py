@@ -2,15 +2,17 @@
 
 The twin is deterministic, so feeding it the logged commands tick by tick, with the
 logged grips and releases, reproduces the run; each logged pose is checked against
-the replayed one so a replay that drifts from the record says so.
+the replayed one so a replay that drifts from the record says so, and by how much.
 """
 
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from robodress.control import runfolder, tasks
 from robodress.control.session import TrialVariation, pose_vector, scene_params
@@ -23,8 +25,24 @@ log = logging.getLogger(__name__)
 DRIFT_WARNING = 0.01  # [rad] replayed vs. logged joint positions
 
 
-def replay_run(run_dir: Path, video: str | None = None, viewer: bool = False) -> Path | None:
-    """Replay ``run_dir``; returns the video path when one was written."""
+def drift_message(drift: float, joint: str, t: float) -> str:
+    """What a replay's largest drift from the record means, for the person watching it."""
+    return (
+        f"the replay drifted {drift:.3f} rad from the record ({joint} at t = {t:.2f} s; "
+        f"warned above {DRIFT_WARNING:g} rad). Only the commands and the grips are replayed, "
+        "not the cloth's or the contacts' own state, and here the rig moved differently "
+        "under the same commands: the video shows the run's commands, not exactly its motion. "
+        "The run's measurements and verdict are those in ticks.jsonl and summary.json"
+    )
+
+
+def replay_run(
+    run_dir: Path, video: str | None = None, viewer: bool = False, progress: bool = True
+) -> Path | None:
+    """Replay ``run_dir``; returns the video path when one was written.
+
+    With ``progress`` a bar over the recorded ticks goes to stderr.
+    """
     from robodress.hal.sim import SimBackend, build_scene
     from robodress.hal.sim.video import VideoRecorder
     from robodress.hal.sim.viewers import open_viewer
@@ -48,19 +66,32 @@ def replay_run(run_dir: Path, video: str | None = None, viewer: bool = False) ->
     else:
         out = Path(video) if video else run_dir / "replay.mp4"
         observer = VideoRecorder(out)
-    drift = 0.0
+    drift, worst = 0.0, (0, 0.0)
+    previous: np.ndarray | None = None
+    bar = tqdm(ticks, unit="tick", disable=not progress, file=sys.stderr, desc="replay")
     with SimBackend(scene, video=observer) as backend:
-        for record in ticks:
+        for record in bar:
             info = record.get("info", {})
             if "grip" in info:
                 effector, feature = info["grip"].split(":", 1)
                 backend.grip(effector, feature)
             if "release" in info:
                 backend.release(info["release"])
-            drift = max(drift, float(np.max(np.abs(backend.read_state().q - record["q"]))))
-            backend.send_positions(np.asarray(record["q_cmd"]))
+            gap = np.abs(backend.read_state().q - record["q"])
+            if gap.max() > drift:
+                drift, worst = float(gap.max()), (int(np.argmax(gap)), float(record["t"]))
+            q_cmd = np.asarray(record["q_cmd"])
+            if previous is not None and np.array_equal(q_cmd, previous):
+                # The run stopped dead here (an action's stop: the controller zeroed the
+                # filter's velocity); without the same stop the filter would brake within
+                # the acceleration bound and carry the replayed arm on past the record.
+                backend.filter.hold()
+            backend.send_positions(q_cmd)
+            previous = q_cmd
             backend.wait_for_tick()
+    bar.close()
     observer.close()
+    log.info("replay: at most %.4f rad from the record", drift)
     if drift > DRIFT_WARNING:
-        log.warning("the replay drifted %.3f rad from the record", drift)
+        log.warning("%s", drift_message(drift, header["joints"][worst[0]], worst[1]))
     return out if out is not None and out.exists() else None
