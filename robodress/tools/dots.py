@@ -5,7 +5,7 @@ vertices (:mod:`robodress.perception.markers`); on a real rig the dots must be o
 garment where the layout says. This writes the layout of a task's template:
 
 - ``dots.png``: the garment's rest shape from both sides, each dot in its colour with
-  its number;
+  its number, in the table's coordinates, its openings (the armhole end) drawn and named;
 - ``dots.csv``: per dot its number, template vertex, colour name and RGB, its rest
   position [m] in the garment's frame, and its distance from the garment's first
   feature's loop (the armhole of a sleeve) [m], which is where one measures from.
@@ -49,6 +49,19 @@ def layout_rows(garment: Garment, layout: MarkerLayout) -> list[dict[str, object
     return rows
 
 
+def view_axes(rest: np.ndarray) -> tuple[int, int, int]:
+    """The plot's axes, as columns of the table: (along, across, depth) indices into xyz.
+
+    "Along" is the garment frame's longest axis (z for a sleeve: 0 at the armhole, down
+    to minus its length), "depth" its thinnest (the views look along it, from either
+    side), so the plot reads the same numbers as ``dots.csv``.
+    """
+    extent = np.ptp(np.asarray(rest), axis=0)
+    along = int(np.argmax(extent))
+    depth = int(np.argmin(np.where(np.arange(3) == along, np.inf, extent)))
+    return along, 3 - along - depth, depth
+
+
 def write_layout(garment: Garment, layout: MarkerLayout, out: Path) -> tuple[Path, Path]:
     """Write ``dots.csv`` and ``dots.png`` into ``out`` (created); returns their paths."""
     import matplotlib
@@ -64,16 +77,24 @@ def write_layout(garment: Garment, layout: MarkerLayout, out: Path) -> tuple[Pat
         writer.writeheader()
         writer.writerows(rows)
     rest = garment.vertices
-    centre = rest.mean(axis=0)
-    # the two views look along the rest shape's thinnest direction, from either side
-    _, _, axes = np.linalg.svd(rest - centre, full_matrices=False)
-    along, across, depth = axes
+    along, across, depth = view_axes(rest)
+    names = "xyz"
     fig, panels = plt.subplots(1, 2, figsize=(10, 7), sharey=True)
     for panel, side, title in zip(panels, (1.0, -1.0), ("front", "back"), strict=True):
-        a = (rest - centre) @ along
-        b = side * (rest - centre) @ across
-        d = side * (rest - centre) @ depth
+        a = rest[:, along]
+        b = side * rest[:, across]
+        d = side * rest[:, depth]
         panel.triplot(b, a, garment.faces, color="0.85", lw=0.4)
+        for name, feature in garment.features.items():
+            if feature.kind != "boundary":
+                continue
+            loop = np.append(feature.loop, feature.loop[0])
+            panel.plot(b[loop], a[loop], color="0.3", lw=2.0)
+            panel.annotate(
+                f"{name} ({names[along]} = {a[feature.loop].mean():+.2f} m)",
+                (b[loop].max(), a[feature.loop].mean()),
+                xytext=(6, 0), textcoords="offset points", va="center", fontsize=8,
+            )  # fmt: skip
         ids = layout.vertex_ids
         near = d[ids] >= np.median(d)  # the half of the dots that face this view
         for k in np.flatnonzero(near):
@@ -82,8 +103,9 @@ def write_layout(garment: Garment, layout: MarkerLayout, out: Path) -> tuple[Pat
             panel.annotate(str(k + 1), (b[v], a[v]), xytext=(6, 4), textcoords="offset points")
         panel.set_title(f"{title} (dots {layout.radius * 100:.1f} cm in radius)")
         panel.set_aspect("equal")
-        panel.set_xlabel("across [m]")
-    panels[0].set_ylabel("along [m]")
+        sign = "" if side > 0 else "minus "
+        panel.set_xlabel(f"across: {sign}{names[across]}_m [m]")
+    panels[0].set_ylabel(f"along: {names[along]}_m [m] (as in dots.csv)")
     fig.suptitle(
         f"{layout.n_markers} dots on the {garment.name} template "
         f"(numbers as in dots.csv; same colours at least {layout.separation * 100:.0f} cm apart)"

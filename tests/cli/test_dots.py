@@ -5,10 +5,11 @@ from __future__ import annotations
 import csv
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from robodress.cli import main
-from robodress.tools.dots import task_layout
+from robodress.tools.dots import task_layout, view_axes
 
 
 def test_dots_writes_the_layout_of_the_tasks_template(tmp_path, capsys):
@@ -33,3 +34,13 @@ def test_dots_writes_the_layout_of_the_tasks_template(tmp_path, capsys):
 def test_dots_of_an_unknown_task_is_a_clear_error(capsys):
     assert main(["dots", "kitchen"]) == 2
     assert "kitchen" in capsys.readouterr().err
+
+
+def test_the_plot_reads_along_as_the_table_does(tmp_path):
+    garment, layout, _ = task_layout("sleeve")
+    along, across, depth = view_axes(garment.vertices)
+    assert along == 2 and {across, depth} == {0, 1}  # z: the table's z_m
+    z = garment.vertices[:, along]
+    assert z.max() == pytest.approx(0.0, abs=1e-9) and z.min() == pytest.approx(-0.45, abs=1e-3)
+    armhole = garment.vertices[garment.features["armhole"].loop]
+    assert np.allclose(armhole[:, along], 0.0)  # the armhole end, marked on the plot, at z = 0
