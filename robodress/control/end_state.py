@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robodress.cloth import limb_radii
+from robodress.cloth import Garment, limb_radii
 
 
 @dataclass
@@ -59,7 +59,7 @@ class EndState:
 
 def capture(
     vertices: np.ndarray,
-    garment,  # noqa: ANN001 - a robodress.cloth.Garment
+    garment: Garment,
     limb: np.ndarray,
     capsules: list[tuple[np.ndarray, np.ndarray, float]],
 ) -> EndState:

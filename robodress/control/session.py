@@ -21,7 +21,7 @@ from robodress.actions.grip import Grip, Idle, Release
 from robodress.actions.solvers import SolverCache
 from robodress.actions.track import Track
 from robodress.actions.traverse import Drag, Stretch
-from robodress.cloth import limb_link, pierced
+from robodress.cloth import LimbLink, limb_link, pierced
 from robodress.control import end_state, metrics, tasks
 from robodress.control.cloth_feed import twin_cloth_feed
 from robodress.control.controller import Controller, RunResult
@@ -216,7 +216,7 @@ class TrialObserver:
         if record.get("info", {}).get("pierced"):
             self.ever_pierced = True
 
-    def link(self, vertices: np.ndarray, q: np.ndarray):  # noqa: ANN201 - a LimbLink
+    def link(self, vertices: np.ndarray, q: np.ndarray) -> LimbLink:
         """Where the success feature sits on the success limb now."""
         loop = self.world.garment.feature(self.success.feature).loop
         return limb_link(vertices[loop], limb_points(self.success.limb, self.kin, q, self.world))
