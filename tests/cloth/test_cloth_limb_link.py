@@ -169,3 +169,15 @@ def test_a_rim_dragged_past_the_shoulder_in_the_twin_is_folded():
     assert link.linking == 0 and link.whole_arm_ratio == 0.0
     assert dressing_verdict(link, True, False, True, 0.8)[0] is Failure.FOLDED
     assert np.linalg.norm(rim.mean(axis=0) - state.limb[-1]) > 0.1
+
+
+def test_a_sleeve_dropped_in_the_twin_is_not_on_the_arm():
+    # `assist` with the mannequin moved (1, 3.6, -2.8 cm) and turned 9 degrees: the held rim
+    # slid along beside the arm and fell 3.7 m when released. The old centroid ratio,
+    # clamped, called that 1.0 (a success); the loop never went around the arm.
+    state = EndState.load(DATA / "assist_moved_mannequin_fallen_final.npz")
+    rim = state.cloth_vertices[state.loops["armhole"]]
+    assert np.linalg.norm(rim.mean(axis=0) - state.limb[-1]) > 3.0
+    link = limb_link(rim, state.limb)
+    assert link.linking == 0 and link.crossings == () and link.whole_arm_ratio == 0.0
+    assert dressing_verdict(link, False, False, True, 0.67)[0] is Failure.MISS
