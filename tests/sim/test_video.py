@@ -85,3 +85,19 @@ def test_studio_web_viewer_is_bound_to_loopback(sleeve_scene):
                 socket.create_connection((addr, viewer.port), timeout=1).close()
         robot.wait_for_tick()
     viewer.close()
+
+
+def test_the_video_draws_the_robot_grey_and_leaves_cloth_and_body_alone(assist_scene):
+    from robodress.hal.sim.video import LIMB_CAPSULE_GROUP, ROBOT_RGBA, video_model
+
+    m = assist_scene.model
+    before = m.geom_rgba.copy()
+    v = video_model(m)
+    robot = (m.geom_group == LIMB_CAPSULE_GROUP) & (m.geom_bodyid != 0)
+    body = (m.geom_group == LIMB_CAPSULE_GROUP) & (m.geom_bodyid == 0)
+    assert robot.sum() > 5 and body.sum() >= 5  # the rig's capsules; the mannequin's parts
+    np.testing.assert_allclose(v.geom_rgba[robot], np.tile(ROBOT_RGBA, (robot.sum(), 1)))
+    np.testing.assert_array_equal(v.geom_rgba[~robot], before[~robot])
+    np.testing.assert_array_equal(v.flex_rgba, m.flex_rgba)  # the cloth keeps its blue
+    assert np.abs(np.asarray(ROBOT_RGBA[:3]) - m.flex_rgba[0, :3]).max() > 0.2
+    np.testing.assert_array_equal(m.geom_rgba, before)  # the twin's own model is untouched
