@@ -21,6 +21,8 @@ from robodress.control.hil.shadow import SHADOW_TOLERANCE
 from robodress.control.metrics import SPEED_TOLERANCE
 from robodress.control.report import joint_panels, plot_run
 from robodress.control.session import TrialVariation, run_trial
+from robodress.control.task_check import check_resolution, check_task
+from robodress.model import load_rig
 
 log = logging.getLogger(__name__)
 
@@ -39,18 +41,24 @@ VERDICT_KEYS = (
 class _Progress:
     """A progress bar over the action queue, showing the current action and sim time."""
 
-    def __init__(self, task: tasks.Task, enabled: bool) -> None:
+    def __init__(self, task: tasks.Task, enabled: bool, heading: str = "") -> None:
         self.labels = [f"{i}:{a.type}" for i, a in enumerate(task.actions)]
-        self.bar = tqdm(
-            total=len(self.labels),
-            unit="action",
-            disable=not enabled,
-            file=sys.stderr,
-            bar_format="{l_bar}{bar:20}| {n}/{total} [{elapsed}]",
-        )
+        self.enabled = enabled
+        self.heading = heading
+        self.bar: tqdm | None = None  # drawn at the first tick: nothing before motion
         self.current = None
 
     def __call__(self, tick: int, record: dict[str, Any]) -> None:
+        if self.bar is None:
+            if self.enabled and self.heading:
+                print(self.heading, file=sys.stderr)
+            self.bar = tqdm(
+                total=len(self.labels),
+                unit="action",
+                disable=not self.enabled,
+                file=sys.stderr,
+                bar_format="{l_bar}{bar:20}| {n}/{total} [{elapsed}]",
+            )
         label = record["action"]
         if label != self.current:
             if self.current is not None:
@@ -61,6 +69,8 @@ class _Progress:
             self.bar.refresh()
 
     def close(self, completed: bool) -> None:
+        if self.bar is None:
+            return
         if completed:
             self.bar.update(self.bar.total - self.bar.n)
         self.bar.close()
@@ -92,9 +102,19 @@ def run_in_twin(
     realtime: bool = False,
     quiet: bool = False,
 ) -> dict[str, Any]:
-    """Run a task in the twin; returns the verdict (and writes the run folder)."""
+    """Run a task in the twin; returns the verdict (and writes the run folder).
+
+    The task (and ``n_vertices``) is checked against the rig and the scene first: a
+    refused task leaves no run folder and draws no progress bar.
+
+    Raises:
+        ConfigError: The task or ``n_vertices`` is refused (nothing ran).
+    """
     path = tasks.resolve_task_path(task_name)
     task = tasks.load_task(path)
+    rig = load_rig(task.rig)
+    check_task(task, path, rig)
+    check_resolution(task, n_vertices)
     run_dir = runfolder.new_run_dir(task.name, runs_root)
     video_path = Path(video) if video else run_dir / "video.mp4"
     recorder = _video_observer(video_path, quiet)
@@ -102,10 +122,11 @@ def run_in_twin(
         from robodress.hal.sim.viewers import open_viewer  # the twin's viewers
 
         recorder = open_viewer(studio=studio)
-    progress = _Progress(task, enabled=not quiet)
-    if not quiet:
-        print(f"robodress: {task.name} in the MuJoCo twin -> {run_dir}", file=sys.stderr)
+    progress = _Progress(
+        task, enabled=not quiet, heading=f"robodress: {task.name} in the MuJoCo twin -> {run_dir}"
+    )
     t0 = time.perf_counter()
+    completed = False
     try:
         metrics, ticklog = run_trial(
             task,
@@ -116,17 +137,18 @@ def run_in_twin(
             recorder,
             realtime,
             on_tick=progress,
+            rig=rig,
         )
+        completed = True
     finally:
-        progress.close(completed=True)
+        progress.close(completed=completed)
         if recorder is not None:
             recorder.close()
+        if not completed and progress.bar is None:
+            runfolder.remove_unused(run_dir)  # an error before motion leaves no run folder
     m = metrics.to_json()
     rig_q = [r for r in ticklog.records if "q" in r]
     header = next((r["header"] for r in ticklog.records if "header" in r), {})
-    from robodress.model import load_rig
-
-    rig = load_rig(task.rig)
     plot = plot_run(
         rig_q,
         header.get("joints", rig.joint_names),

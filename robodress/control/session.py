@@ -25,9 +25,9 @@ from robodress.cloth import LimbLink, limb_link, pierced
 from robodress.control import end_state, metrics, tasks
 from robodress.control.cloth_feed import twin_cloth_feed
 from robodress.control.controller import Controller, RunResult
+from robodress.control.task_check import check_resolution, check_task
 from robodress.control.ticklog import TickLog
 from robodress.control.world import World, capsule_spheres
-from robodress.errors import ConfigError
 from robodress.model import MujocoKinematics, RigModel, load_rig
 from robodress.planning import ObstacleSpheres
 
@@ -40,35 +40,6 @@ def pose_vector(rig: RigModel, base: np.ndarray, pose: dict[str, float]) -> np.n
     for name, value in pose.items():
         q[rig.joint_index(name)] = value
     return q
-
-
-def check_task(task: tasks.Task, path: Path | None, rig: RigModel, world: World) -> None:
-    """Check the task's names against the rig and the garment; errors name the field."""
-
-    def fail(field_: str, msg: str, choices=None) -> None:
-        raise ConfigError(path, field_, msg, choices)
-
-    for name, pose in task.poses.items():
-        for joint in pose:
-            if joint not in rig.joint_names:
-                fail(f"poses.{name}.{joint}", "unknown joint", rig.joint_names)
-    features = list(world.garment.features) if world.garment is not None else []
-    for i, a in enumerate(task.actions):
-        for attr in ("effector", "anchor"):
-            value = getattr(a, attr, None)
-            if value is not None and value not in rig.effectors and attr == "effector":
-                fail(f"actions[{i}].{attr}", f"unknown effector {value!r}", rig.effectors)
-        for attr in ("feature", "target"):
-            value = getattr(a, attr, None)
-            if value is not None and value not in features:
-                fail(f"actions[{i}].{attr}", f"unknown garment feature {value!r}", features)
-        for node in getattr(a, "along", []):
-            if node not in rig.joint_names and node not in world.body_points:
-                fail(
-                    f"actions[{i}].along",
-                    f"unknown path node {node!r}",
-                    [*rig.joint_names, *world.body_points],
-                )
 
 
 def build_actions(
@@ -376,7 +347,7 @@ def scene_params(
     g = task.garment
     params: dict[str, Any] = {
         "scene": task.scene,
-        "n_vertices": variation.n_vertices or g.n_vertices,
+        "n_vertices": g.n_vertices if variation.n_vertices is None else variation.n_vertices,
         "radius": g.radius,
         "length": g.length,
         "mass": g.mass,
@@ -433,12 +404,13 @@ def run_trial(
 
     variation = variation or TrialVariation()
     rig = rig or load_rig(task.rig)
+    check_task(task, task_path, rig)  # before any scene is built
+    check_resolution(task, variation.n_vertices, "n_vertices")
     q_start = pose_vector(rig, rig.home, task.poses[task.start_pose])
     if variation.start_delta:
         q_start = rig.clip_to_limits(q_start + np.asarray(variation.start_delta))
     scene = build_scene(scene_params(task, variation, q_start), rig=rig)
     world = world_from_scene(scene, rig)
-    check_task(task, task_path, rig, world)
     solvers = SolverCache(rig, max_obstacles=len(world.obstacles.radii))
     actions = build_actions(task, rig, solvers, scene.q_start)
     ticklog = TickLog(run_dir / "ticks.jsonl" if run_dir else None)
@@ -503,7 +475,6 @@ __all__ = [
     "TrialMetrics",
     "TrialVariation",
     "build_actions",
-    "check_task",
     "pose_vector",
     "run_trial",
 ]
