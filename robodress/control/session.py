@@ -28,6 +28,7 @@ from robodress.control.controller import Controller, RunResult
 from robodress.control.task_check import check_resolution, check_task
 from robodress.control.ticklog import TickLog
 from robodress.control.world import World, capsule_spheres
+from robodress.errors import ConfigError
 from robodress.model import MujocoKinematics, RigModel, load_rig
 from robodress.planning import ObstacleSpheres
 
