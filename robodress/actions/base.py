@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from robodress.failures import Failure
 from robodress.hal.base import Backend, ClothObservation, JointState
 from robodress.model import MujocoKinematics, RigModel
 
@@ -36,7 +37,7 @@ class StepResult:
         q_target: Joint target for the whole rig [rad], shape (nq,), or None to hold
             (brake to rest and stay there).
         status: RUNNING, DONE or FAILED.
-        failure: The failure class when FAILED (see :mod:`robodress.control.metrics`).
+        failure: The failure class when FAILED.
         reason: Human-readable reason for a failure.
         info: Numbers for the tick log (JSON-serialisable).
         stop: Brake this tick instead of following a target (one tick of the stop ramp,
@@ -47,7 +48,7 @@ class StepResult:
 
     q_target: np.ndarray | None
     status: Status = Status.RUNNING
-    failure: str | None = None
+    failure: Failure | None = None
     reason: str = ""
     info: dict[str, Any] = field(default_factory=dict)
     stop: bool = False

@@ -52,6 +52,7 @@ from robodress.control.session import (
 )
 from robodress.control.task_check import check_task
 from robodress.errors import ConfigError, RobodressError
+from robodress.failures import failure_of
 from robodress.hal.dynamixel.bus import DynamixelBus
 from robodress.hal.dynamixel.config import load_hw_config
 from robodress.model import MujocoKinematics, load_rig
@@ -287,7 +288,7 @@ def run_session(
             code = EXIT_INTERRUPTED
             summary["reason"] = "interrupted (Ctrl-C twice)"
         except RobodressError as exc:
-            summary.update(failure=type(exc).__name__, reason=str(exc))
+            summary.update(failure=failure_of(exc), reason=str(exc))
             log.error("session: %s", exc)
         finally:
             recorder.close()
@@ -412,7 +413,7 @@ def _run_lockstep(
     twin.connect()
     try:
         backend.attach_twin(twin)
-        observer = TrialObserver(twin, ctx.rig, ctx.kin, ctx.world)
+        observer = TrialObserver(twin, ctx.rig, ctx.kin, ctx.world, task.success)
         ticklog.offset = recorder.offset = first.ticks
 
         gaps: list[float] = []
