@@ -241,25 +241,44 @@ class Drag(_PlannedTraversal):
         if result.status is not Status.RUNNING or self.offset_from is None:
             return result
         measured = self.opening_short_of_shoulder(ctx, state.q)
-        held = self.held_short_of_shoulder(ctx, state.q)
+        # A stop is a ramp, not a halt: judge where the effector will come to rest.
+        q_rest = self._rest_after_braking(ctx)
+        braking = float(
+            np.linalg.norm(
+                ctx.kin.site_pose(q_rest, self.effector).p_world
+                - ctx.kin.site_pose(ctx.last_command(), self.effector).p_world
+            )
+        )
+        held = self.held_short_of_shoulder(ctx, state.q, q_rest)
         result.info["held_below_shoulder"] = round(held, 4)
+        result.info["braking_distance"] = round(braking, 4)
         if measured is not None:
             result.info["opening_below_shoulder"] = round(measured, 4)
         settling = "settle_lag" in result.info  # the plan has ended: let the cloth catch up
-        at_shoulder = measured is not None and measured <= self.stop_short
+        at_shoulder = measured is not None and measured - braking <= self.stop_short
         if at_shoulder or (held <= self.stop_short and not settling):
             # The opening is (or, once the cloth has caught up with the clamp, will be) at
             # the shoulder: stop here, not where the plan ends.
             return StepResult(None, Status.DONE, info=result.info, stop=True)
         return result
 
-    def held_short_of_shoulder(self, ctx: ActionContext, q: np.ndarray) -> float:
+    @staticmethod
+    def _rest_after_braking(ctx: ActionContext) -> np.ndarray:
+        """Where a stop ramp from the last command comes to rest [rad], shape (nq,)."""
+        path = ctx.backend.brake_path()
+        return path[-1] if len(path) else ctx.last_command()
+
+    def held_short_of_shoulder(
+        self, ctx: ActionContext, q: np.ndarray, q_effector: np.ndarray | None = None
+    ) -> float:
         """How far below the shoulder the opening will be when it catches up [m].
 
         The opening trails the moving effector; at rest it sits the plan's offset from it
-        again. This is the effector's point less that offset, along the limb.
+        again. This is the effector's point (at ``q_effector``, by default the last
+        command) less that offset, along the limb.
         """
-        p = ctx.kin.site_pose(ctx.last_command(), self.effector).p_world - self.applied_offset
+        q_eff = ctx.last_command() if q_effector is None else q_effector
+        p = ctx.kin.site_pose(q_eff, self.effector).p_world - self.applied_offset
         points = np.array(self.limb_points(ctx, q))
         seg = np.diff(points, axis=0)
         length = np.linalg.norm(seg, axis=1)

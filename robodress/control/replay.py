@@ -67,7 +67,6 @@ def replay_run(
         out = Path(video) if video else run_dir / "replay.mp4"
         observer = VideoRecorder(out)
     drift, worst = 0.0, (0, 0.0)
-    previous: np.ndarray | None = None
     bar = tqdm(ticks, unit="tick", disable=not progress, file=sys.stderr, desc="replay")
     with SimBackend(scene, video=observer) as backend:
         for record in bar:
@@ -80,14 +79,9 @@ def replay_run(
             gap = np.abs(backend.read_state().q - record["q"])
             if gap.max() > drift:
                 drift, worst = float(gap.max()), (int(np.argmax(gap)), float(record["t"]))
-            q_cmd = np.asarray(record["q_cmd"])
-            if previous is not None and np.array_equal(q_cmd, previous):
-                # The run stopped dead here (an action's stop: the controller zeroed the
-                # filter's velocity); without the same stop the filter would brake within
-                # the acceleration bound and carry the replayed arm on past the record.
-                backend.filter.hold()
-            backend.send_positions(q_cmd)
-            previous = q_cmd
+            # A tick log keeps the speed and acceleration limits (it is checked when it is
+            # closed), so the filter passes every recorded command unchanged.
+            backend.send_positions(np.asarray(record["q_cmd"]))
             backend.wait_for_tick()
     bar.close()
     observer.close()

@@ -33,6 +33,7 @@ VERDICT_KEYS = (
     "failure",
     "reason",
     "linked",
+    "past_shoulder_m",
     "sim_seconds",
     "wall_seconds",
     "max_accel_ratio",

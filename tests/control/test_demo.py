@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+from robodress.cloth.limb_link import OFF_THE_END
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +31,11 @@ def test_the_sleeve_task_dresses_the_arm(sleeve_run):
     assert verdict["success"] is True
     assert verdict["failure"] is None
     assert verdict["whole_arm_ratio"] >= 0.8
-    assert 0.0 <= verdict["upper_arm_ratio"] <= 1.0
+    # Unclamped: the armhole ends at the shoulder, within the off-the-end bound past it.
+    assert verdict["linked"] is True
+    assert 0.5 <= verdict["upper_arm_ratio"]
+    summary = json.loads((Path(verdict["run_dir"]) / "summary.json").read_text())
+    assert -0.05 <= summary["past_shoulder_m"] <= OFF_THE_END
     assert verdict["sim_seconds"] > 1.0 and verdict["wall_seconds"] > 0.0
 
 

@@ -18,7 +18,7 @@ def metrics(**over):
         "max_speed_ratio": 0.97, "safety_clips": 0, "min_clearance_m": 0.025e-3,
         "min_command_clearance_m": 0.005e-3, "peak_contact_force_n": 2.5,
         "seconds_above_2n": 0.7, "peak_stretch_ratio": 2.67, "sim_seconds": 8.0,
-        "wall_seconds": 20.0,
+        "wall_seconds": 20.0, "max_accel_ratio": 0.999, "give_ways": 0,
     }  # fmt: skip
     return {**m, **over}
 
@@ -30,6 +30,7 @@ def test_the_verdict_shows_figures_with_threshold_and_unit():
     assert "min 0.025 mm measured, 0.005 mm commanded" in text  # not "0.0 mm"
     assert "refuses 2 mm" in text and "2.67 x its rest length" in text
     assert "1.4 cm below the shoulder" in text
+    assert "acceleration max 1.00 of the limit (0 give-ways, must be 0)" in text
     assert "crossed" not in text and "during alignment" not in text  # assist needs no crossing
     sleeve = tasks.load_task(tasks.resolve_task_path("sleeve"))
     text = "\n".join(verdict_lines(sleeve, metrics(crossed=True)))
