@@ -39,18 +39,6 @@ def limb_capsules(
     return [(p0, p1, r) for body, p0, p1, r in ctx.kin.capsules_world(q) if body in bodies]
 
 
-def sphere_clearance(ctx: ActionContext, q: np.ndarray) -> float:
-    """Smallest sphere surface distance at ``q`` [m]: rig pairs and the scene's obstacles."""
-    c = ctx.kin.min_sphere_clearance(q)
-    obs = ctx.world.obstacles
-    if len(obs.radii):
-        centers = ctx.kin.sphere_centers(q)
-        r = ctx.rig.spheres.radii
-        gap = np.linalg.norm(centers[:, None] - obs.centers[None], axis=2)
-        c = min(c, float((gap - r[:, None] - obs.radii).min()))
-    return float(c)
-
-
 def brakeable(ctx: ActionContext, q: np.ndarray, q_n: np.ndarray) -> bool:
     """Whether the stop ramp from ``q`` (reached from ``q_n`` in one tick) stays clear.
 
@@ -61,8 +49,13 @@ def brakeable(ctx: ActionContext, q: np.ndarray, q_n: np.ndarray) -> bool:
     path = brake_path(q, (q - q_n) / ctx.dt, ctx.backend.limits, ctx.dt)
     if not len(path):
         return True
-    floor = min(sphere_clearance(ctx, q), 0.0)
-    return all(sphere_clearance(ctx, p) >= floor for p in path)
+    obs = ctx.world.obstacles
+
+    def clearance(p: np.ndarray) -> float:
+        return ctx.kin.min_sphere_clearance(p, obs.centers, obs.radii)
+
+    floor = min(clearance(q), 0.0)
+    return all(clearance(p) >= floor for p in path)
 
 
 class Align(ActionPrimitive):

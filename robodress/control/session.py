@@ -198,18 +198,8 @@ class TrialObserver:
         return limb_link(vertices[loop], limb_points(self.success.limb, self.kin, q, self.world))
 
     def _clearance(self, q: np.ndarray) -> float:
-        c = self.kin.min_sphere_clearance(q)
         obs = self.world.obstacles
-        if len(obs.radii):
-            centers = self.kin.sphere_centers(q)
-            r = self.rig.spheres.radii
-            d = (
-                np.linalg.norm(centers[:, None] - obs.centers[None], axis=2)
-                - r[:, None]
-                - obs.radii
-            )
-            c = min(c, float(d.min()))
-        return float(c)
+        return self.kin.min_sphere_clearance(q, obs.centers, obs.radii)
 
 
 def limb_points(names: list[str], kin: MujocoKinematics, q: np.ndarray, world: World) -> np.ndarray:

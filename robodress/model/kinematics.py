@@ -101,11 +101,28 @@ class MujocoKinematics:
                 out.append((body, R @ c.p0 + t, R @ c.p1 + t, c.radius))
         return out
 
-    def min_sphere_clearance(self, q: np.ndarray) -> float:
-        """Smallest surface distance over the rig's checked sphere pairs [m] (< 0: overlap)."""
+    def min_sphere_clearance(
+        self,
+        q: np.ndarray,
+        obstacle_centers: np.ndarray | None = None,
+        obstacle_radii: np.ndarray | None = None,
+    ) -> float:
+        """Smallest sphere surface distance at ``q`` [m] (< 0: overlap).
+
+        Over the rig's checked sphere pairs and, when given, between every rig sphere and
+        the obstacle spheres (centres shape (m, 3), radii shape (m,), world frame).
+        """
         c = self.sphere_centers(q)
         pairs = self.rig.spheres.pairs
         r = self.rig.spheres.radii
         gap = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1)
         d = gap - r[pairs[:, 0]] - r[pairs[:, 1]]
-        return float(d.min()) if len(d) else float("inf")
+        best = float(d.min()) if len(d) else float("inf")
+        if obstacle_radii is not None and len(obstacle_radii):
+            to_obstacles = (
+                np.linalg.norm(c[:, None] - obstacle_centers[None], axis=2)
+                - r[:, None]
+                - obstacle_radii[None]
+            )
+            best = min(best, float(to_obstacles.min()))
+        return best
