@@ -35,6 +35,7 @@ def _trial(args: tuple) -> dict:
 
     import numpy as np
 
+    from robodress.control import runfolder
     from robodress.control.session import TrialVariation, pose_vector, run_trial
     from robodress.control.tasks import load_task, resolve_task_path, with_markers
     from robodress.model import MujocoKinematics, load_rig
@@ -79,7 +80,7 @@ def _trial(args: tuple) -> dict:
             "actions": actions,
             "files": {"ticks": "ticks.jsonl", "final": "final.npz"},
         }
-        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        runfolder.write_summary(run_dir, summary)
     return out
 
 

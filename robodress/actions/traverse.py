@@ -240,16 +240,14 @@ class Drag(_PlannedTraversal):
         result = super().step(ctx, state)
         if result.status is not Status.RUNNING or self.offset_from is None:
             return result
-        measured = self.opening_short_of_shoulder(ctx, state.q)
+        points = np.array(self.limb_points(ctx, state.q))
+        measured = self.opening_short_of_shoulder(ctx, points)
         # A stop is a ramp, not a halt: judge where the effector will come to rest.
-        q_rest = self._rest_after_braking(ctx)
-        braking = float(
-            np.linalg.norm(
-                ctx.kin.site_pose(q_rest, self.effector).p_world
-                - ctx.kin.site_pose(ctx.last_command(), self.effector).p_world
-            )
-        )
-        held = self.held_short_of_shoulder(ctx, state.q, q_rest)
+        path = ctx.backend.brake_path()
+        p_now = ctx.kin.site_pose(ctx.last_command(), self.effector).p_world
+        p_rest = ctx.kin.site_pose(path[-1], self.effector).p_world if len(path) else p_now
+        braking = float(np.linalg.norm(p_rest - p_now))
+        held = self.held_short_of_shoulder(p_rest, points)
         result.info["held_below_shoulder"] = round(held, 4)
         result.info["braking_distance"] = round(braking, 4)
         if measured is not None:
@@ -262,24 +260,14 @@ class Drag(_PlannedTraversal):
             return StepResult(None, Status.DONE, info=result.info, stop=True)
         return result
 
-    @staticmethod
-    def _rest_after_braking(ctx: ActionContext) -> np.ndarray:
-        """Where a stop ramp from the last command comes to rest [rad], shape (nq,)."""
-        path = ctx.backend.brake_path()
-        return path[-1] if len(path) else ctx.last_command()
-
-    def held_short_of_shoulder(
-        self, ctx: ActionContext, q: np.ndarray, q_effector: np.ndarray | None = None
-    ) -> float:
+    def held_short_of_shoulder(self, p_effector: np.ndarray, points: np.ndarray) -> float:
         """How far below the shoulder the opening will be when it catches up [m].
 
         The opening trails the moving effector; at rest it sits the plan's offset from it
-        again. This is the effector's point (at ``q_effector``, by default the last
-        command) less that offset, along the limb.
+        again. This is the effector's point ``p_effector`` (where it comes to rest) less
+        that offset, along the limb polyline ``points`` (shape (k, 3)).
         """
-        q_eff = ctx.last_command() if q_effector is None else q_effector
-        p = ctx.kin.site_pose(q_eff, self.effector).p_world - self.applied_offset
-        points = np.array(self.limb_points(ctx, q))
+        p = p_effector - self.applied_offset
         seg = np.diff(points, axis=0)
         length = np.linalg.norm(seg, axis=1)
         t = np.einsum("ij,ij->i", p - points[:-1], seg) / np.maximum(length, 1e-9) ** 2
@@ -289,10 +277,11 @@ class Drag(_PlannedTraversal):
         k = int(np.argmin(np.linalg.norm(closest - p, axis=1)))
         return float(length.sum() - length[:k].sum() - t[k] * length[k])
 
-    def opening_short_of_shoulder(self, ctx: ActionContext, q: np.ndarray) -> float | None:
+    def opening_short_of_shoulder(self, ctx: ActionContext, points: np.ndarray) -> float | None:
         """How far below the shoulder the held opening crosses the limb's axis [m].
 
-        None when there is no fresh cloth view or the opening is not around the limb.
+        ``points`` is the limb polyline (:meth:`limb_points`, shape (k, 3)). None when there
+        is no fresh cloth view or the opening is not around the limb.
         """
         try:
             obs = ctx.cloth_observation()
@@ -300,7 +289,6 @@ class Drag(_PlannedTraversal):
             return None
         if obs is None or len(self.along) < 2:
             return None
-        points = self.limb_points(ctx, q)
         forearm = points[0] - points[1]
         tip = points[0] + HAND_LENGTH * forearm / max(np.linalg.norm(forearm), 1e-9)
         loop = ctx.world.garment.feature(self.offset_from).loop

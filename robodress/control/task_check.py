@@ -46,22 +46,20 @@ def task_world(task: tasks.Task) -> World:
     return world
 
 
-def check_task(
-    task: tasks.Task, path: Path | None, rig: RigModel, world: World | None = None
-) -> None:
+def check_task(task: tasks.Task, path: Path | None, rig: RigModel) -> None:
     """Resolve every name and value of ``task`` against the rig and the scene, or refuse.
 
     Effectors, stretch anchors (rig sites), grips (effector with a gripper, a grip the
     scene builds), garment features, drag nodes and the success limb (rig joints or
     body points), and poses (rig joints, values inside the joints' ranges: a pose
-    outside is refused, never clipped). ``world`` defaults to :func:`task_world`.
+    outside is refused, never clipped), against the scene of :func:`task_world`.
 
     Raises:
         ConfigError: Naming the file and the field, with the valid choices.
     """
     from robodress.hal.sim.scenes import layout  # noqa: PLC0415
 
-    world = task_world(task) if world is None else world
+    world = task_world(task)
 
     def fail(field_: str, msg: str, choices=None) -> None:
         raise ConfigError(path, field_, msg, choices)

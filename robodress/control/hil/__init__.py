@@ -59,7 +59,6 @@ from robodress.control.hil.prepare import (
     plan_lines,
     precheck,
     previous_sessions,
-    session_world,
 )
 from robodress.control.hil.session import FIRST_SESSION_SPEED, main_run, run_session
 from robodress.control.hil.shadow import SHADOW_TOLERANCE, ShadowCheck
@@ -86,5 +85,4 @@ __all__ = [
     "precheck",
     "previous_sessions",
     "run_session",
-    "session_world",
 ]

@@ -9,8 +9,6 @@ import numpy as np
 
 from robodress.control import tasks
 from robodress.control.session import pose_vector
-from robodress.control.task_check import task_world
-from robodress.control.world import World
 from robodress.errors import HardwareError
 from robodress.hal.dynamixel.backend import DynamixelBackend
 from robodress.hal.dynamixel.bus import DynamixelBus
@@ -32,11 +30,6 @@ def cloth_needs(task: tasks.Task) -> list[tuple[int, str]]:
         for i, a in enumerate(task.actions)
         if a.type not in BLIND_ACTIONS or getattr(a, "offset_from", None) is not None
     ]
-
-
-def session_world(task: tasks.Task, rig: RigModel) -> World:
-    """The world the actions and the shadow use: the garment template and the body."""
-    return task_world(task)
 
 
 def precheck(bus: DynamixelBus, config: HardwareConfig) -> np.ndarray:

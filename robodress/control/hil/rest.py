@@ -119,24 +119,28 @@ class LeaveRest(ActionPrimitive):
         joints: The joints that may move to climb the clearance (the arms).
         clearance: The shadow's clearance [m] of a pose.
         margin: Clearance to end with [m].
+        path: The exit path already planned from the rest pose (the session prints it);
+            planned again at start if the rig's last command is not where it begins.
     """
 
     kind = "leave_rest"
 
     def __init__(self, label: str, joints: np.ndarray, clearance: Clearance,
-                 margin: float = EXIT_MARGIN) -> None:
+                 margin: float = EXIT_MARGIN, path: np.ndarray | None = None) -> None:
         super().__init__(label)
         self.joints = np.asarray(joints, dtype=int)
         self.clearance = clearance
         self.margin = margin
-        self.path: np.ndarray | None = None
+        self.path = path
         self._follower: TrajectoryFollower | None = None
 
     def start(self, ctx: ActionContext, state: JointState) -> None:
         super().start(ctx, state)
         lim = ctx.backend.limits
-        self.path = exit_path(ctx.last_command(), lim.q_min, lim.q_max, self.joints,
-                              self.clearance, self.margin)
+        q_start = ctx.last_command()
+        if self.path is None or not np.array_equal(self.path[0], q_start):
+            self.path = exit_path(q_start, lim.q_min, lim.q_max, self.joints,
+                                  self.clearance, self.margin)
 
         def never_lower(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             """Each step between two commands keeps the clearance (or raises it)."""

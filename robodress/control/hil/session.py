@@ -29,7 +29,6 @@ from robodress.control.hil.prepare import (
     plan_lines,
     precheck,
     previous_sessions,
-    session_world,
 )
 from robodress.control.hil.record import (
     SessionLog,
@@ -50,7 +49,7 @@ from robodress.control.session import (
     scene_params,
     world_from_scene,
 )
-from robodress.control.task_check import check_task
+from robodress.control.task_check import check_task, task_world
 from robodress.errors import ConfigError, RobodressError
 from robodress.failures import failure_of
 from robodress.hal.dynamixel.bus import DynamixelBus
@@ -154,7 +153,7 @@ def run_session(
         scene = build_scene(scene_params(t, TrialVariation(), q_start), rig=rig)
         world = world_from_scene(scene, rig)
     else:
-        world = session_world(t, rig)
+        world = task_world(t)
     root = (
         runs_root
         if runs_root is not None
@@ -176,7 +175,7 @@ def run_session(
         # A rest pose (in contact, or a joint a hair out of range): ramp out of it first.
         clear = lambda q: shadow.clearance(q)[0]  # noqa: E731
         path = exit_path(q_now, lim.q_min, lim.q_max, rig.arm_joint_indices, clear)
-        actions.append(LeaveRest("0:leave_rest", rig.arm_joint_indices, clear))
+        actions.append(LeaveRest("0:leave_rest", rig.arm_joint_indices, clear, path=path))
         backend.leave_contact(q_now)
         exit_lines.append(
             f"  0 leave the rest pose ({parts} at {1e3 * gap:.1f} mm): {len(path) - 1} steps "
