@@ -256,7 +256,7 @@ def final_metrics(
     if failure is None:
         failure, reason = metrics.dressing_verdict(
             link,
-            observer.ever_linked or link.linked,
+            observer.ever_linked,
             was_pierced,
             hand_crossed or not task.success.require_crossing,
             task.success.min_whole_arm_ratio,
